@@ -12,37 +12,10 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from motionpred.errors import MotionpredError
+from motionpred.tables import format_table
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
-
-
-def format_table(rows: list[dict], columns: Sequence[str], headers: Sequence[str] | None = None) -> str:
-    """A Markdown table (readable as plain text too)."""
-    headers = list(headers or columns)
-    cells = [[_cell(r.get(c, "")) for c in columns] for r in rows]
-    widths = [max([len(h)] + [len(row[i]) for row in cells]) for i, h in enumerate(headers)]
-
-    def line(values):
-        return "| " + " | ".join(v.rjust(w) if _is_number(v) else v.ljust(w)
-                                 for v, w in zip(values, widths)) + " |"
-
-    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-    return "\n".join([line(headers), sep] + [line(row) for row in cells])
-
-
-def _cell(value) -> str:
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -243,7 +216,7 @@ def _load_predictor(run: str | None, model: str | None, data, device: str):
         return Predictor.from_checkpoint(run, device=choose_device(device))
     if model == "zero_velocity":
         return zero_velocity_predictor(data)
-    raise MotionpredError("evaluate needs a RUN folder or --model zero_velocity (other models must be trained)")
+    raise MotionpredError("a RUN folder or --model zero_velocity is needed (other models must be trained)")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -283,6 +256,131 @@ def cmd_predict(args: argparse.Namespace) -> int:
                        include_input=not args.only_prediction)
     print(f"{args.out}: {out.num_frames} frames at {out.fps:g} fps "
           f"({predictor.tgt_len} predicted{'' if args.only_prediction else ' after the input'})")
+    return 0
+
+
+def _split_list(text: str | None, count: int, what: str) -> list[str] | None:
+    if not text:
+        return None
+    items = [t.strip() for t in text.split(",")]
+    if len(items) != count:
+        raise MotionpredError(f"{len(items)} {what} for {count} runs")
+    return items
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from motionpred import render
+    from motionpred.dataset import PreparedData
+
+    if args.input and args.data:
+        raise MotionpredError("render takes --data DIR (its windows) or --input FILE, not both")
+    if not args.input and not args.data:
+        raise MotionpredError("render needs --data DIR (with --window K) or --input FILE")
+    if args.model and args.model != "zero_velocity":
+        raise MotionpredError(f"--model {args.model}: only zero_velocity needs no run; pass a RUN folder")
+    data = PreparedData(args.data) if args.data else None
+    predictors = []
+    for run in args.runs:
+        predictor = _load_predictor(run, None, data, args.device)
+        predictor.name = Path(run).name if Path(run).is_dir() else Path(run).parent.name
+        predictors.append(predictor)
+    if args.model:
+        if data is None:
+            raise MotionpredError("--model zero_velocity renders windows of --data DIR; for --input pass a RUN")
+        predictors.append(_load_predictor(None, args.model, data, args.device))
+    if not predictors:
+        raise MotionpredError("render needs a RUN folder or --model zero_velocity")
+    try:
+        windows = [int(w) for w in args.window.split(",")]
+    except ValueError:
+        raise MotionpredError(f"--window expects integers, comma-separated, got {args.window!r}") from None
+    if args.input and args.window != "0":
+        raise MotionpredError("--window selects windows of --data; with --input use --start")
+    count = len(predictors) * (1 if args.input else len(windows))
+    if count > 1 and not args.grid:
+        raise MotionpredError(f"{count} panels ({len(predictors)} model(s) x {len(windows)} window(s)); "
+                              "pass --grid to render them side by side")
+    panels = []
+    if args.input:
+        panels = [render.file_panel(p, args.input, args.start, args.format, args.observed) for p in predictors]
+    else:
+        # one row per window, one column per model
+        for w in windows:
+            panels += [render.window_panel(p, data, args.split, w, args.observed) for p in predictors]
+    columns = args.columns or (len(predictors) if len(predictors) > 1 and len(windows) > 1 else None)
+    result = render.render(panels, args.out, render.RenderConfig(panel_inches=args.size, columns=columns))
+    print(f"{result.path}: {len(panels)} panel(s), {result.frames} frames shown of {result.source_frames} "
+          f"at {panels[0].fps:g} fps (every {result.step}), rendered in {result.seconds:.1f} s")
+    return 0
+
+
+def cmd_plot_curves(args: argparse.Namespace) -> int:
+    from motionpred import plots
+
+    out = plots.plot_curves(args.runs, args.out, _split_list(args.labels, len(args.runs), "labels"), x=args.x)
+    print(out)
+    return 0
+
+
+def cmd_plot_horizon(args: argparse.Namespace) -> int:
+    from motionpred import plots
+    from motionpred.dataset import PreparedData
+    from motionpred.evaluate import default_horizons
+
+    data = PreparedData(args.data)
+    if not args.runs and args.no_baseline:
+        raise MotionpredError("nothing to plot: no RUN and --no-baseline")
+    labels = _split_list(args.labels, len(args.runs), "labels") or [Path(r).name for r in args.runs]
+    curves = [plots.HorizonCurve(label, plots.horizon_mae(_load_predictor(run, None, data, args.device), data,
+                                                          args.split))
+              for run, label in zip(args.runs, labels)]
+    if not args.no_baseline:
+        curves.append(plots.HorizonCurve("zero-velocity", plots.horizon_mae(
+            _load_predictor(None, "zero_velocity", data, args.device), data, args.split), baseline=True))
+    windows = len(data.windows(args.split))
+    out = plots.plot_horizon(curves, data.fps, args.out, marks=default_horizons(data.tgt_len),
+                             title=f"{args.split} split of {data.root.name}, {windows} windows")
+    for c in curves:
+        print(f"{c.label}: " + "  ".join(f"@{h}: {c.mae[h - 1]:.4f}" for h in default_horizons(data.tgt_len)))
+    print(out)
+    return 0
+
+
+def cmd_plot_joint(args: argparse.Namespace) -> int:
+    from motionpred import plots
+    from motionpred.dataset import PreparedData
+
+    out = plots.plot_joint(PreparedData(args.data), args.joint, args.axis, args.out, clip=args.clip,
+                           frames=args.frames, k=args.k, lo=args.lo, hi=args.hi, kin=args.kin)
+    print(out)
+    return 0
+
+
+def cmd_plot_sweep(args: argparse.Namespace) -> int:
+    from motionpred import plots, sweep
+
+    summary = sweep.load_summary(args.sweep_dir)
+    rows = summary["rows"]
+    horizon = sweep.last_horizon(rows)
+    baseline = (summary.get("baseline") or {}).get(args.metric, {}).get(horizon)
+    out = plots.plot_sweep(summary["keys"], rows, args.out or Path(args.sweep_dir) / sweep.PLOT_FILE,
+                           metric=args.metric, horizon=horizon, baseline=baseline,
+                           title=f"{Path(args.sweep_dir).name}: {len(rows)} combinations")
+    print(out)
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from motionpred import sweep
+
+    axes = [sweep.parse_grid(g) for g in args.grid]
+    result = sweep.run_sweep(_train_config(args), axes, args.out, progress=not args.quiet)
+    columns, flat = sweep.summary_table(result.keys, result.rows)
+    shown = [c for c in columns if not c.startswith(("val_mae@", "test_mae@")) or
+             c.endswith("@" + (sweep.last_horizon(result.rows) or ""))]
+    print(format_table(flat, [c for c in shown if c != "parameters"]))
+    print(f"\ntrained {len(result.trained)}, already finished {len(result.skipped)}; summary: "
+          f"{result.out / (sweep.SUMMARY_STEM + '.md')}" + (f", plot: {result.plot}" if result.plot else ""))
     return 0
 
 
@@ -339,23 +437,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_convert)
 
     p = sub.add_parser("train", help="train a model on a prepared folder")
-    p.add_argument("--data", help="prepared folder")
-    p.add_argument("--model", help="model name (see `motionpred models`)")
     p.add_argument("--out", help="run folder to create")
     p.add_argument("--resume", metavar="RUN", help="continue a run from its last.pt")
-    p.add_argument("--loss", help="e.g. mse, mse+outlier:vel=0.1,acc=0.1, l1+deviation:vel=0.1,k=1.5")
-    p.add_argument("--epochs", type=int)
-    p.add_argument("--max-minutes", type=float, help="wall-clock budget")
-    p.add_argument("--batch-size", type=int)
-    p.add_argument("--lr", type=float)
-    p.add_argument("--optimizer", choices=["adam", "adamw", "sgd", "noam"])
-    p.add_argument("--seed", type=int)
-    p.add_argument("--device", help="auto | cpu | cuda")
-    p.add_argument("--representation", choices=["aa", "rotmat", "quat", "6d"])
-    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
-    p.add_argument("--config", help="JSON or TOML config file")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value, e.g. model.hidden=128")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_train_options(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="metrics of trained runs (or zero_velocity) on a split")
@@ -382,7 +466,98 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("models", help="list the registered models and their hyper-parameters")
     p.set_defaults(func=cmd_models)
+
+    p = sub.add_parser("render", help="animate a model's prediction beside the ground truth (.gif, .mp4)",
+                       description="Animate observed frames, the prediction and the ground truth (a grey "
+                       "ghost) by forward kinematics, in real time. Either windows of a prepared folder "
+                       "(--data) or the continuation of a mocap file (--input).")
+    p.add_argument("runs", nargs="*", metavar="RUN", help="run folders (best.pt) or checkpoint files")
+    p.add_argument("--model", help="zero_velocity: the baseline, without a run (with --data)")
+    p.add_argument("--data", help="prepared folder whose windows to render")
+    p.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    p.add_argument("--window", default="0", help="window index in the split, or several comma-separated "
+                   "with --grid (default 0)")
+    p.add_argument("--input", help="a mocap file to continue instead of --data")
+    p.add_argument("--format", help="force the --input reader")
+    p.add_argument("--start", type=int, help="with --input: the first observed frame (at the model's fps); "
+                   "the frames after the observed ones are the ground truth (default: continue the "
+                   "file's last frames)")
+    p.add_argument("--observed", type=int, help="observed frames to show before the prediction "
+                   "(default: all the model sees)")
+    p.add_argument("--grid", action="store_true", help="several runs and/or windows side by side")
+    p.add_argument("--columns", type=int, help="panels per row with --grid")
+    p.add_argument("--size", type=float, default=4.0, help="inches per panel (at 100 dpi; default 4)")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--out", required=True, help="F.gif (or F.mp4 when ffmpeg is installed)")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("plot", help="figures: training curves, error per horizon, a joint's kinematics, sweeps")
+    plot = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
+    q = plot.add_parser("curves", help="training and validation loss per epoch of several runs")
+    q.add_argument("runs", nargs="+", metavar="RUN")
+    q.add_argument("--labels", help="comma-separated legend labels (default: the folder names)")
+    q.add_argument("--x", default="epoch", choices=["epoch", "minutes"], help="horizontal axis")
+    q.add_argument("--out", required=True, help="F.png or F.svg")
+    q.set_defaults(func=cmd_plot_curves)
+    q = plot.add_parser("horizon", help="MAE against prediction horizon, with the zero-velocity baseline")
+    q.add_argument("runs", nargs="*", metavar="RUN")
+    q.add_argument("--data", required=True, help="prepared folder")
+    q.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    q.add_argument("--labels", help="comma-separated legend labels (default: the folder names)")
+    q.add_argument("--no-baseline", action="store_true", help="leave zero-velocity out")
+    q.add_argument("--device", default="auto")
+    q.add_argument("--out", required=True, help="F.png or F.svg")
+    q.set_defaults(func=cmd_plot_horizon)
+    q = plot.add_parser("joint", help="a joint's angle, velocity and acceleration against the training "
+                        "statistics the kinematic losses use")
+    q.add_argument("--data", required=True, help="prepared folder")
+    q.add_argument("--joint", required=True, help="joint name (see `motionpred info`)")
+    q.add_argument("--axis", required=True, help="x, y or z: the axis-angle component")
+    q.add_argument("--clip", help="clip name (train/walking/walking_1), a unique end of one (walking_1), "
+                   "or an index (default: the first training clip)")
+    q.add_argument("--frames", help="A:B, the frames to show (default: all)")
+    q.add_argument("--k", type=float, default=1.5, help="band half-width in std units (default 1.5)")
+    q.add_argument("--lo", type=float, default=1.0, help="lower percentile bound (default 1)")
+    q.add_argument("--hi", type=float, default=99.0, help="upper percentile bound (default 99)")
+    q.add_argument("--kin", default="aa", help="aa (axis-angle differences) or rot (relative rotations)")
+    q.add_argument("--out", required=True, help="F.png or F.svg")
+    q.set_defaults(func=cmd_plot_joint)
+    q = plot.add_parser("sweep", help="the metric against each swept value")
+    q.add_argument("sweep_dir", metavar="SWEEP_DIR")
+    q.add_argument("--metric", default="val_mae", choices=["val_mae", "test_mae"])
+    q.add_argument("--out", help="F.png or F.svg (default: SWEEP_DIR/sweep.png)")
+    q.set_defaults(func=cmd_plot_sweep)
+
+    p = sub.add_parser("sweep", help="train and evaluate every combination of a hyper-parameter grid",
+                       description="Train every combination of the --grid values (resumable), evaluate "
+                       "each on the validation and test splits, and write SWEEP_DIR/summary.{csv,md,json} "
+                       "sorted by validation MAE at the last horizon, and SWEEP_DIR/sweep.png.")
+    p.add_argument("--grid", action="append", required=True, metavar="KEY=V1,V2,...",
+                   help="a config key (as --set takes it) and its values, e.g. model.hidden=64,128,256 "
+                   "or loss.outlier.vel=0,0.05,0.1; repeat for more keys")
+    p.add_argument("--out", required=True, metavar="SWEEP_DIR", help="the sweep folder (resumed if it exists)")
+    _add_train_options(p)
+    p.set_defaults(func=cmd_sweep)
     return parser
+
+
+def _add_train_options(p: argparse.ArgumentParser) -> None:
+    """The options `train` and `sweep` share (read by _train_config)."""
+    p.add_argument("--data", help="prepared folder")
+    p.add_argument("--model", help="model name (see `motionpred models`)")
+    p.add_argument("--loss", help="e.g. mse, mse+outlier:vel=0.1,acc=0.1, l1+deviation:vel=0.1,k=1.5")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--max-minutes", type=float, help="wall-clock budget (per combination in a sweep)")
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--optimizer", choices=["adam", "adamw", "sgd", "noam"])
+    p.add_argument("--seed", type=int)
+    p.add_argument("--device", help="auto | cpu | cuda")
+    p.add_argument("--representation", choices=["aa", "rotmat", "quat", "6d"])
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
+    p.add_argument("--config", help="JSON or TOML config file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value, e.g. model.hidden=128")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
 def cmd_models(args: argparse.Namespace) -> int:

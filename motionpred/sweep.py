@@ -1,0 +1,378 @@
+"""Hyper-parameter sweeps: every combination of a grid trained, evaluated and summarised.
+
+A grid is a list of axes ``key=v1,v2,...`` whose keys are config overrides as ``--set`` takes them
+(``model.hidden``, ``optim.lr``, ``loss.outlier.vel``, ...). Every combination of one value per
+axis is trained with `train.train` from the same base config into ``SWEEP_DIR/<slug>/``, where the
+slug names the combination (``hidden-64_heads-2``), then its ``best.pt`` is scored on the
+validation and test splits. The sweep folder holds
+
+- ``sweep.json``   the base config and the grid (a later call must use the same base config);
+- ``<slug>/``      a training run, plus ``train.json`` (how training ended) and ``result.json``
+                   (the values and the scores), each written when that step has finished;
+- ``baseline.json`` zero-velocity's scores on the same splits;
+- ``summary.csv``, ``summary.md``, ``summary.json``: one row per finished combination, sorted by
+  validation MAE at the last horizon (24 frames on the benchmark), best first;
+- ``sweep.png``    the metric against each swept value (`plots.plot_sweep`).
+
+Resumable: a combination with a ``result.json`` is not trained again, one killed during training
+resumes from its ``last.pt``, and one killed before its first checkpoint starts over. A grid can
+grow between calls (new values of the same keys are new combinations, and the summary covers every
+finished one); the keys and the base config cannot change.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import logging
+import os
+import re
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+from motionpred import models, representations
+from motionpred._io import atomic_write_text
+from motionpred.config import Config, apply_override, parse_value
+from motionpred.dataset import PreparedData, WindowDataset
+from motionpred.errors import MotionFileError, MotionpredError
+from motionpred.tables import format_table
+
+log = logging.getLogger(__name__)
+
+SWEEP_FILE = "sweep.json"
+TRAIN_FILE = "train.json"
+RESULT_FILE = "result.json"
+BASELINE_FILE = "baseline.json"
+SUMMARY_STEM = "summary"
+PLOT_FILE = "sweep.png"
+EVAL_SPLITS = ("validation", "test")
+METRICS = {"validation": "val_mae", "test": "test_mae"}
+# key prefixes left out of slugs: "model.hidden" reads as "hidden"
+SLUG_DROP_PREFIXES = ("model.params.", "model.")
+SLUG_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]")
+
+
+@dataclass
+class GridAxis:
+    key: str  # a config key as --set takes it
+    values: list[str]  # the values as typed, each applied as `key=value`
+
+    @property
+    def parsed(self) -> list[Any]:
+        return [parse_value(v) for v in self.values]
+
+
+@dataclass
+class SweepResult:
+    out: Path
+    keys: list[str]
+    rows: list[dict]  # finished combinations, best validation MAE first
+    trained: list[str] = field(default_factory=list)  # slugs trained (or resumed) by this call
+    skipped: list[str] = field(default_factory=list)  # slugs already finished before this call
+    baseline: dict | None = None  # zero-velocity: {"val_mae": {...}, "test_mae": {...}}
+    plot: Path | None = None
+
+
+def parse_grid(spec: str) -> GridAxis:
+    """``model.hidden=64,128,256`` -> GridAxis("model.hidden", ["64", "128", "256"])."""
+    key, eq, values = spec.partition("=")
+    key = key.strip()
+    items = [v.strip() for v in values.split(",")]
+    if not eq or not key or not all(items):
+        raise MotionpredError(f"--grid expects key=value1,value2,..., got {spec!r}")
+    if len(set(items)) != len(items):
+        raise MotionpredError(f"--grid {key}: a value is repeated in {values!r}")
+    return GridAxis(key, items)
+
+
+def slug(values: dict[str, str]) -> str:
+    """A folder name for one combination: ``hidden-64_heads-2_outlier.vel-0.05``."""
+    parts = []
+    for key, value in values.items():
+        for prefix in SLUG_DROP_PREFIXES:
+            if key.startswith(prefix):
+                key = key[len(prefix):]
+                break
+        parts.append(f"{key}-{value}")
+    return SLUG_UNSAFE.sub("_", "_".join(parts))
+
+
+def combinations(axes: Sequence[GridAxis]) -> list[dict[str, str]]:
+    """Every combination, the first axis varying slowest: [{key: value, ...}, ...]."""
+    keys = [a.key for a in axes]
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(a.values for a in axes))]
+
+
+def combination_config(base: Config, values: dict[str, str]) -> Config:
+    """The base config with one combination's overrides applied (the base is not changed)."""
+    cfg = Config.from_dict(base.to_dict())
+    for key, value in values.items():
+        apply_override(cfg, f"{key}={value}")
+    return cfg
+
+
+def _check_axes(axes: Sequence[GridAxis]) -> None:
+    if not axes:
+        raise MotionpredError("a sweep needs at least one --grid key=value1,value2,...")
+    keys = [a.key for a in axes]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise MotionpredError(f"--grid key(s) given twice: {', '.join(repeated)}")
+
+
+def _check_builds(cfg: Config, data: PreparedData, name: str) -> None:
+    """Build the combination's model once, so a bad value fails before anything trains."""
+    try:
+        models.build(cfg.model.name, data.num_joints, representations.joint_dim(cfg.data.representation),
+                     data.src_len, data.tgt_len, **cfg.model.params)
+    except MotionpredError as err:
+        raise MotionpredError(f"combination {name}: {err}") from None
+    except (TypeError, ValueError) as err:  # a model's own check of its hyper-parameters
+        raise MotionpredError(f"combination {name}: model {cfg.model.name!r}: {err}") from None
+
+
+def _config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _config_differences(va, vb, f"{prefix}{key}.")
+        elif va != vb:
+            out.append(f"{prefix}{key} ({va!r} then, {vb!r} now)")
+    return out
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as err:
+        raise MotionFileError(path, f"not valid JSON ({err.msg})", line=err.lineno) from None
+
+
+def _write_json(path: Path, obj) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
+
+
+def _start(out: Path, base: Config, axes: Sequence[GridAxis]) -> None:
+    """Record the sweep's base config, or check that it is the recorded one."""
+    path = out / SWEEP_FILE
+    record = {"base": base.to_dict(), "grid": [{"key": a.key, "values": a.values} for a in axes]}
+    if path.exists():
+        saved = _read_json(path)
+        diff = _config_differences(saved.get("base", {}), record["base"])
+        if diff:
+            raise MotionpredError(f"{out} holds a sweep with another base configuration (differs in "
+                                  f"{'; '.join(diff[:5])}); use another --out or the same options")
+        grid = {g["key"]: list(g["values"]) for g in saved.get("grid", [])}
+        if list(grid) != [a.key for a in axes]:
+            raise MotionpredError(f"{out} holds a sweep over {', '.join(grid) or 'nothing'}, not over "
+                                  f"{', '.join(a.key for a in axes)}; use another --out")
+        # the grid may grow: keep every value seen, in order
+        for a in axes:
+            grid[a.key] = list(dict.fromkeys(grid.get(a.key, []) + a.values))
+        record["grid"] = [{"key": k, "values": v} for k, v in grid.items()]
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(path, record)
+
+
+def _scores(predictor, data: PreparedData, batch_size: int) -> dict:
+    """MAE at the default horizons on each evaluation split that has windows."""
+    from motionpred.evaluate import default_joints, run_model, score
+
+    out = {}
+    for split in EVAL_SPLITS:
+        dset = WindowDataset(data, split)
+        if len(dset):
+            p = run_model(predictor, dset, batch_size)
+            out[METRICS[split]] = score(p, data, joints=default_joints(data), mae_only=True)["mae"]
+    return out
+
+
+def _train_one(cfg: Config, run: Path, progress: bool) -> dict:
+    from motionpred.train import train
+
+    if (run / "last.pt").exists():
+        log.info("%s: resuming from its last.pt", run.name)
+        result = train(cfg, run, resume=True, progress=progress)
+    else:
+        if run.exists():  # killed before its first checkpoint: nothing worth keeping
+            shutil.rmtree(run)
+        result = train(cfg, run, progress=progress)
+    record = {"epochs": result.epochs, "stopped": result.stopped, "windows_per_s": result.windows_per_s}
+    _write_json(run / TRAIN_FILE, record)
+    return record
+
+
+def _evaluate_one(cfg: Config, run: Path, values: dict[str, str], data: PreparedData, train_record: dict,
+                  train_seconds: float | None) -> dict:
+    from motionpred.predict import Predictor
+    from motionpred.train import choose_device
+
+    predictor = Predictor.from_checkpoint(run, device=choose_device(cfg.train.device))
+    result = {"slug": run.name, "values": {k: parse_value(v) for k, v in values.items()},
+              "overrides": [f"{k}={v}" for k, v in values.items()],
+              "parameters": sum(p.numel() for p in predictor.model.parameters()),
+              **train_record, **_scores(predictor, data, cfg.train.eval_batch_size)}
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    result["train_minutes"] = records[-1].get("elapsed_s", 0.0) / 60 if records else 0.0
+    if train_seconds is not None:
+        result["wall_minutes"] = train_seconds / 60
+    _write_json(run / RESULT_FILE, result)
+    return result
+
+
+def _baseline(out: Path, data: PreparedData, batch_size: int) -> dict:
+    path = out / BASELINE_FILE
+    if path.exists():
+        return _read_json(path)
+    from motionpred.evaluate import zero_velocity_predictor
+
+    scores = _scores(zero_velocity_predictor(data), data, batch_size)
+    _write_json(path, scores)
+    return scores
+
+
+def _sort_key(row: dict, horizon: str) -> tuple:
+    mae = row.get("val_mae", {}).get(horizon)
+    return (mae is None, mae if mae is not None else 0.0, row["slug"])
+
+
+def last_horizon(rows: Sequence[dict]) -> str | None:
+    for row in rows:
+        for metric in METRICS.values():
+            if row.get(metric):
+                return max(row[metric], key=int)
+    return None
+
+
+def summary_table(keys: Sequence[str], rows: Sequence[dict]) -> tuple[list[str], list[dict]]:
+    """Flat rows for the CSV and Markdown summaries: columns and one dict per combination."""
+    horizons = sorted({h for r in rows for m in METRICS.values() for h in r.get(m, {})}, key=int)
+    columns = ["rank", "slug", *keys]
+    for metric in METRICS.values():
+        if any(r.get(metric) for r in rows):
+            columns += [f"{metric}@{h}" for h in horizons]
+    columns += ["epochs", "stopped", "train_minutes", "parameters"]
+    flat = []
+    for rank, r in enumerate(rows, start=1):
+        row = {"rank": rank, "slug": r["slug"], **{k: r["values"].get(k, "") for k in keys},
+               "epochs": r.get("epochs", ""), "stopped": r.get("stopped", ""),
+               "train_minutes": r.get("train_minutes", ""), "parameters": r.get("parameters", "")}
+        for metric in METRICS.values():
+            for h, v in r.get(metric, {}).items():
+                row[f"{metric}@{h}"] = v
+        flat.append(row)
+    return columns, flat
+
+
+def write_summary(out: Path, keys: Sequence[str], rows: Sequence[dict], baseline: dict | None) -> None:
+    columns, flat = summary_table(keys, rows)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in flat:
+        writer.writerow({c: row.get(c, "") for c in columns})
+    atomic_write_text(out / f"{SUMMARY_STEM}.csv", buffer.getvalue())
+    horizon = last_horizon(rows)
+    text = [f"# Sweep: {out.name}", "",
+            f"{len(rows)} combinations, sorted by validation MAE@{horizon} (fairmotion's Euler MAE, "
+            "radians, cumulative over frames), best first.", "",
+            format_table(flat, columns), ""]
+    if baseline:
+        parts = [f"{m} {baseline[m][horizon]:.4g}" for m in METRICS.values() if baseline.get(m) and horizon in baseline[m]]
+        text += [f"zero-velocity baseline @{horizon}: {', '.join(parts)}", ""]
+    atomic_write_text(out / f"{SUMMARY_STEM}.md", "\n".join(text))
+    _write_json(out / f"{SUMMARY_STEM}.json", {"keys": list(keys), "rows": list(rows), "baseline": baseline})
+
+
+def load_summary(sweep_dir: str | os.PathLike) -> dict:
+    """A sweep folder's summary.json: {"keys", "rows", "baseline"}."""
+    sweep_dir = Path(sweep_dir)
+    path = sweep_dir / f"{SUMMARY_STEM}.json"
+    if not sweep_dir.is_dir():
+        raise MotionpredError(f"{sweep_dir}: no such sweep folder")
+    if not path.is_file():
+        raise MotionpredError(f"{sweep_dir}: no {path.name} (not a sweep folder, or no combination has "
+                              "finished yet)")
+    summary = _read_json(path)
+    if not summary.get("rows"):
+        raise MotionpredError(f"{path}: no finished combination")
+    return summary
+
+
+def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, progress: bool = False,
+              plot: bool = True) -> SweepResult:
+    """Train and evaluate every combination not finished yet, then write the summary and plot."""
+    out = Path(out)
+    _check_axes(axes)
+    if not base.data.path:
+        raise MotionpredError("no prepared data: pass --data DIR (a folder made by `motionpred prepare`)")
+    data = PreparedData(base.data.path)
+    combos = combinations(axes)
+    configs = []
+    for values in combos:
+        name = slug(values)
+        try:
+            cfg = combination_config(base, values)
+        except MotionpredError as err:
+            raise MotionpredError(f"--grid: {err}") from None
+        _check_builds(cfg, data, name)
+        configs.append((name, values, cfg))
+    names = [n for n, _, _ in configs]
+    clashes = sorted({n for n in names if names.count(n) > 1})
+    if clashes:
+        raise MotionpredError(f"grid values that give the same folder name: {', '.join(clashes)}")
+    _start(out, base, axes)
+
+    result = SweepResult(out=out, keys=[a.key for a in axes], rows=[])
+    for number, (name, values, cfg) in enumerate(configs, start=1):
+        run = out / name
+        where = f"[{number}/{len(configs)}] {name}"
+        if (run / RESULT_FILE).exists():
+            log.info("%s: finished before, skipped", where)
+            result.skipped.append(name)
+            result.rows.append(_read_json(run / RESULT_FILE))
+            continue
+        seconds = None
+        if (run / TRAIN_FILE).exists():
+            train_record = _read_json(run / TRAIN_FILE)
+        else:
+            log.info("%s: training", where)
+            start = time.perf_counter()
+            train_record = _train_one(cfg, run, progress)
+            seconds = time.perf_counter() - start
+            result.trained.append(name)
+        row = _evaluate_one(cfg, run, values, data, train_record, seconds)
+        result.rows.append(row)
+        h = last_horizon([row])
+        log.info("%s: %d epochs (%s), validation MAE@%s %s", where, row["epochs"], row["stopped"], h,
+                 f"{row['val_mae'][h]:.4f}" if row.get("val_mae") else "-")
+    # every finished combination in the folder, not only this call's grid: a grown grid
+    # summarises everything that was trained
+    grid = _read_json(out / SWEEP_FILE)["grid"]
+    keys = [g["key"] for g in grid]
+    seen = {r["slug"] for r in result.rows}
+    for values in combinations([GridAxis(g["key"], g["values"]) for g in grid]):
+        path = out / slug(values) / RESULT_FILE
+        if slug(values) not in seen and path.exists():
+            result.rows.append(_read_json(path))
+    result.keys = keys
+    horizon = last_horizon(result.rows)
+    result.rows.sort(key=lambda r: _sort_key(r, horizon or ""))
+    result.baseline = _baseline(out, data, base.train.eval_batch_size)
+    write_summary(out, keys, result.rows, result.baseline)
+    if plot and result.rows:
+        from motionpred import plots
+
+        metric = "val_mae" if any(r.get("val_mae") for r in result.rows) else "test_mae"
+        baseline = (result.baseline or {}).get(metric, {}).get(horizon)
+        result.plot = plots.plot_sweep(keys, result.rows, out / PLOT_FILE, metric=metric,
+                                       horizon=horizon, baseline=baseline,
+                                       title=f"{base.model.name} sweep: {len(result.rows)} combinations")
+    return result
+
