@@ -48,7 +48,7 @@ VARIANTS = {
                                               "joint_hidden": 8}),
     "st_attention[residual,last]": ("st_attention", {**SMALL["st_attention"], "residual": True,
                                                      "output_frames": "last",
-                                                     "attention_dropout": 0.0}),
+                                                     "attention_dropout": None}),
     "rnn[2 layers]": ("rnn", {"hidden": 16, "num_layers": 2, "dropout": 0.1}),
     "mlp[time norm]": ("mlp", {"num_blocks": 3, "input_frames": 20, "norm_axis": "time"}),
 }
@@ -277,15 +277,17 @@ def test_st_attention_validates_heads_against_src_len():
 
 
 def test_st_attention_attention_dropout_option():
-    def attention_dropouts(model: nn.Module) -> set[float]:
-        return {m.dropout for m in model.modules() if isinstance(m, nn.MultiheadAttention)}
+    from motionpred.models.layers import SelfAttention
 
-    paper = models.build("st_attention", 5, 3, 12, 6, **SMALL["st_attention"])
-    assert attention_dropouts(paper) == {0.1}  # nn.TransformerEncoderLayer's own behaviour
-    fast = models.build("st_attention", 5, 3, 12, 6, **SMALL["st_attention"],
-                        attention_dropout=0.0)
-    assert attention_dropouts(fast) == {0.0}
-    assert {m.p for m in fast.modules() if isinstance(m, nn.Dropout)} == {0.1}
+    def attention_dropouts(model: nn.Module) -> set[float]:
+        return {m.dropout for m in model.modules() if isinstance(m, SelfAttention)}
+
+    default = models.build("st_attention", 5, 3, 12, 6, **SMALL["st_attention"])
+    assert attention_dropouts(default) == {0.0}
+    paper = models.build("st_attention", 5, 3, 12, 6, **SMALL["st_attention"],
+                         attention_dropout=None)
+    assert attention_dropouts(paper) == {0.1}  # the paper's nn.TransformerEncoderLayer behaviour
+    assert {m.dropout for m in paper.modules() if hasattr(m, "linear1")} == {0.1}
 
 
 def reference_st_attention(model: nn.Module, src: torch.Tensor) -> torch.Tensor:
@@ -442,10 +444,8 @@ def test_st_attention_flops_match_an_analytic_estimate():
 
 @pytest.mark.parametrize("keep", [slice(0, 24), slice(96, 120), slice(5, 29)])
 def test_st_attention_last_layer_on_kept_positions_equals_the_full_stack(keep):
-    from motionpred.models.st_attention import encode_kept
-
     torch.manual_seed(0)
     model = models.build("st_attention", 24, 3, 120, 24, hidden=32, heads=4, ff_hidden=64, dropout=0.0)
     x = torch.randn(3, 120, 32)
     full = model.temporal(x)[:, keep]
-    assert torch.allclose(encode_kept(model.temporal, x, keep), full, atol=1e-6)
+    assert torch.allclose(model.temporal(x, keep), full, atol=1e-6)

@@ -12,6 +12,11 @@ As the paper's code builds it (/work/shared/paper/NOTES.md), for src (B, S, D):
    z = LayerNorm(z + Linear(ReLU(Linear(z)))) of width ff_hidden, a Linear H -> D;
 5. the prediction is the first T of the S output positions. No mask, no residual.
 
+The encoder layers are motionpred.models.layers.EncoderLayer: nn.TransformerEncoderLayer's function
+and parameters with a faster CPU dropout. One default differs from the paper's code: no dropout
+on the attention probabilities (``attention_dropout=0.0``; ``None`` drops them at ``dropout``, as
+the paper's code does), which keeps training on the fused attention kernel.
+
 With the defaults, D = 72, S = 120, T = 24 it has 2,012,344 parameters (the paper's "about 2.0 M").
 
 Repairs, off by default so the defaults are the paper's model:
@@ -44,6 +49,7 @@ import torch
 from torch import nn
 
 from motionpred.models.base import MotionModel
+from motionpred.models.layers import EncoderStack
 
 SPATIAL_MODES = ("channels", "joints")
 OUTPUT_MODES = ("first", "last")
@@ -60,9 +66,11 @@ class Config:
     ff_mult: int = 2
     ff_hidden: int = 1024  # width of the feed-forward block after the sum
     dropout: float = 0.1  # inside the encoder layers (residual branches, feed-forward)
-    # on the attention probabilities; None = `dropout`, as nn.TransformerEncoderLayer (the
-    # paper). 0.0 lets training use PyTorch's fused CPU attention kernel: about 1.7x faster
-    attention_dropout: float | None = None
+    # on the attention probabilities. 0.0 by default, unlike the paper's code, whose
+    # nn.TransformerEncoderLayer drops them at `dropout` too (None restores that): dropping them
+    # needs the unfused attention, and training on CPU at the paper's size then runs at ~38
+    # instead of ~62-69 windows/s (benchmarks/bench_train.py, docs/benchmarks.md)
+    attention_dropout: float | None = 0.0
     residual: bool = False  # add the last observed frame to the output (the paper: no)
     spatial: str = "channels"  # "channels": the paper's transposed stack; "joints": over joints
     joint_hidden: int = 64  # per-joint token width, used only with spatial="joints"
@@ -90,39 +98,6 @@ class Config:
                              f"({self.joint_hidden}) with spatial='joints'")
 
 
-def encoder_stack(width: int, heads: int, ff_width: int, dropout: float,
-                  attention_dropout: float | None, layers: int) -> nn.TransformerEncoder:
-    """`layers` post-norm TransformerEncoderLayers over batch-first (B, L, width) tokens.
-
-    Nested tensors are off: there is no padding mask, and they would only add a warning."""
-    layer = nn.TransformerEncoderLayer(width, heads, ff_width, dropout, batch_first=True)
-    if attention_dropout is not None:
-        # MultiheadAttention reads this attribute on every call; TransformerEncoder deep-copies
-        # the layer, so setting it here sets it in every layer of the stack
-        layer.self_attn.dropout = attention_dropout
-    return nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
-
-
-def encode_kept(stack: nn.TransformerEncoder, x: torch.Tensor, keep: slice) -> torch.Tensor:
-    """stack(x)[:, keep], computing the last layer only for the kept positions.
-
-    Exact for post-norm layers without a mask: in the last layer each position's output depends on
-    its own query and on the keys/values of all positions, so the positions that are never read
-    need no query, attention output or feed-forward. With 24 of 120 positions kept this skips
-    about 80 % of the last layer. x (B, S, H) -> (B, len(keep), H).
-    """
-    for layer in stack.layers[:-1]:
-        x = layer(x)
-    last = stack.layers[-1]
-    query = x[:, keep]  # (B, T, H)
-    attended = last.self_attn(query, x, x, need_weights=False)[0]  # (B, T, H)
-    y = last.norm1(query + last.dropout1(attended))
-    y = last.norm2(y + last.dropout2(last.linear2(last.dropout(last.activation(last.linear1(y))))))
-    if stack.norm is not None:
-        y = stack.norm(y)
-    return y
-
-
 class STAttention(MotionModel):
     """Temporal attention over frames plus "spatial" attention, summed; see the module docstring.
 
@@ -146,17 +121,17 @@ class STAttention(MotionModel):
 
         self.embed = nn.Linear(features, hidden)
         self.position = nn.Parameter(torch.randn(src_len, hidden) * POSITION_INIT_STD)
-        self.temporal = encoder_stack(hidden, cfg.heads, cfg.ff_mult * hidden, cfg.dropout,
+        self.temporal = EncoderStack(hidden, cfg.heads, cfg.ff_mult * hidden, cfg.dropout,
                                       cfg.attention_dropout, cfg.temporal_layers)
         if cfg.spatial == "channels":
             # tokens are the H channels, each of width S; the paper keeps the ff width at 2H
-            self.spatial = encoder_stack(src_len, cfg.heads, cfg.ff_mult * hidden, cfg.dropout,
+            self.spatial = EncoderStack(src_len, cfg.heads, cfg.ff_mult * hidden, cfg.dropout,
                                          cfg.attention_dropout, cfg.spatial_layers)
         else:
             self.joint_embed = nn.Linear(joint_dim, cfg.joint_hidden)
             self.joint_position = nn.Parameter(
                 torch.randn(num_joints, cfg.joint_hidden) * POSITION_INIT_STD)
-            self.spatial = encoder_stack(cfg.joint_hidden, cfg.heads,
+            self.spatial = EncoderStack(cfg.joint_hidden, cfg.heads,
                                          cfg.ff_mult * cfg.joint_hidden, cfg.dropout,
                                          cfg.attention_dropout, cfg.spatial_layers)
             self.joint_project = nn.Linear(num_joints * cfg.joint_hidden, hidden)
@@ -190,11 +165,11 @@ class STAttention(MotionModel):
             keep = slice(self.src_len - self.tgt_len, self.src_len)
         embedded = self.embed(src) + self.position  # (B, S, H)
         if self.config.spatial == "channels":
-            temporal = encode_kept(self.temporal, embedded, keep)  # (B, T, H)
+            temporal = self.temporal(embedded, keep)  # (B, T, H)
             channels = self.spatial(embedded.transpose(1, 2))  # (B, H, S): H tokens of width S
             z = temporal + channels.transpose(1, 2)[:, keep]  # (B, T, H)
         else:
-            z = encode_kept(self.temporal, embedded + self._spatial_joints(src), keep)  # (B, T, H)
+            z = self.temporal(embedded + self._spatial_joints(src), keep)  # (B, T, H)
         z = self.ff_norm(z + self.ff_out(torch.relu(self.ff_in(z))))  # (B, T, H)
         out = self.output_layer(z)  # (B, T, D)
         if self.config.residual:

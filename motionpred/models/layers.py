@@ -1,0 +1,169 @@
+"""Building blocks shared by the attention models: a CPU-fast dropout and a post-norm encoder layer.
+
+Why not nn.TransformerEncoderLayer: profiling the paper's st_attention training step on a 2-core
+CPU (torch 2.13) put ~35 % of the time in dropout (`bernoulli_` draws one mt19937 number per
+element and the mask is kept as float32) and, with dropout on the attention probabilities,
+PyTorch leaves its fused CPU attention kernel for the unfused "math" path. The layer here has
+the same parameters, names and initialisation as nn.TransformerEncoderLayer (post-norm, ReLU,
+batch-first), so its state dict is interchangeable with one, and it computes the same function:
+
+- `dropout` draws one 64-bit random number per four elements and compares 16-bit slices of it
+  with a threshold, so the drop probability is p rounded to a multiple of 1/65536 (0.1 ->
+  0.100006), and the inputs are scaled by 1 / (1 - that rounded p), so the expectation is
+  exact. The mask is kept as bool. It uses torch's default generator, so seeds reproduce runs.
+  On other devices it is F.dropout.
+- attention runs through F.scaled_dot_product_attention (the fused kernel on CPU) in float32,
+  also under bf16 autocast: on this CPU its float32 backward is faster than its bf16 one. With
+  dropout on the attention probabilities during training (the paper's nn.TransformerEncoderLayer
+  default) it is computed unfused: softmax(q k^T / sqrt(d)), then dropout, then times v.
+- `forward(x, keep=...)` computes the layer's output only at the positions in `keep`: each output
+  position depends on its own query and on the keys/values of all positions, so positions that
+  are never read need no query, attention output or feed-forward.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+MASK_BITS = 16  # a drop decision compares a 16-bit random slice with a threshold
+MASK_LEVELS = 1 << MASK_BITS
+SLICES_PER_DRAW = 64 // MASK_BITS  # 16-bit slices in one 64-bit random number
+LAYER_NORM_EPS = 1e-5  # nn.TransformerEncoderLayer's default
+# Under bf16 autocast on CPU, attention with at most this many scores per head (L' x L) runs
+# unfused in bf16, larger ones through the fused float32 kernel. Measured fwd+bwd at batch 128,
+# 4 heads (torch 2.13, 2 cores): 120 x 120, d 64: fused f32 66 ms, fused bf16 142 ms, unfused
+# bf16 34 ms; 256 x 256, d 30: fused f32 150-180 ms, fused bf16 220-250, unfused bf16 205-250.
+UNFUSED_BF16_MAX_SCORES = 128 * 128
+
+
+class _MaskedScale(torch.autograd.Function):
+    """y = x * mask * scale; the backward reuses the bool mask."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, mask: torch.Tensor, scale: float) -> torch.Tensor:
+        ctx.save_for_backward(mask)
+        ctx.scale = scale
+        return x.mul(mask).mul_(scale)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (mask,) = ctx.saved_tensors
+        return grad.mul(mask).mul_(ctx.scale), None, None
+
+
+def keep_mask(shape: torch.Size, p: float, device: torch.device) -> tuple[torch.Tensor, float]:
+    """A bool mask of `shape` that is False with probability p rounded to 1/65536, and the
+    matching scale 1 / (1 - rounded p)."""
+    drop_levels = round(p * MASK_LEVELS)
+    count = math.prod(shape)
+    draws = -(-count // SLICES_PER_DRAW)
+    bits = torch.randint(-(1 << 63), (1 << 63) - 1, (draws,), dtype=torch.int64, device=device)
+    # a uniform int16 u in [-32768, 32767] is below the threshold with probability drop/65536
+    threshold = drop_levels - MASK_LEVELS // 2
+    mask = bits.view(torch.int16)[:count] >= threshold
+    return mask.view(shape), MASK_LEVELS / (MASK_LEVELS - drop_levels)
+
+
+def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
+    """Inverted dropout, as F.dropout, with a cheaper mask on CPU (see the module docstring)."""
+    if not training or p == 0.0:
+        return x
+    if x.device.type != "cpu":
+        return F.dropout(x, p, True)
+    mask, scale = keep_mask(x.shape, p, x.device)
+    return _MaskedScale.apply(x, mask, scale)
+
+
+class SelfAttention(nn.Module):
+    """Multi-head self-attention with nn.MultiheadAttention's parameters (packed in_proj)."""
+
+    def __init__(self, width: int, heads: int, dropout: float):
+        super().__init__()
+        if width % heads:
+            raise ValueError(f"heads ({heads}) must divide the width ({width})")
+        self.heads = heads
+        self.dropout = dropout  # on the attention probabilities
+        self.in_proj_weight = nn.Parameter(torch.empty(3 * width, width))
+        self.in_proj_bias = nn.Parameter(torch.zeros(3 * width))
+        self.out_proj = nn.Linear(width, width)
+        nn.init.xavier_uniform_(self.in_proj_weight)  # as nn.MultiheadAttention
+        nn.init.zeros_(self.out_proj.bias)
+
+    def _split_heads(self, x: torch.Tensor) -> torch.Tensor:
+        batch, length, width = x.shape
+        return x.view(batch, length, self.heads, width // self.heads).transpose(1, 2)  # (B, h, L, d)
+
+    def forward(self, x: torch.Tensor, keep: slice | None = None) -> torch.Tensor:
+        """x (B, L, W) -> (B, L', W): attention of the positions in `keep` (all: L' = L) over all."""
+        width = x.shape[-1]
+        weight, bias = self.in_proj_weight, self.in_proj_bias
+        if keep is None:
+            q, k, v = F.linear(x, weight, bias).split(width, dim=-1)  # 3 x (B, L, W)
+        else:
+            q = F.linear(x[:, keep], weight[:width], bias[:width])  # (B, L', W)
+            k, v = F.linear(x, weight[width:], bias[width:]).split(width, dim=-1)  # 2 x (B, L, W)
+        device = x.device.type
+        dtype = x.dtype  # float32 or float64 outside autocast: the fused kernel in that dtype
+        unfused = self.training and self.dropout > 0.0
+        if torch.is_autocast_enabled(device):
+            dtype = torch.float32  # the fused float32 kernel; see the module docstring
+            if (torch.get_autocast_dtype(device) == torch.bfloat16 and q.is_cpu
+                    and q.shape[1] * k.shape[1] <= UNFUSED_BF16_MAX_SCORES):
+                dtype, unfused = torch.bfloat16, True
+        q, k, v = (self._split_heads(t.to(dtype)) for t in (q, k, v))  # (B, h, L, d)
+        with torch.autocast(device, enabled=False):
+            if unfused:
+                scores = torch.matmul(q, k.transpose(-2, -1)) * q.shape[-1] ** -0.5  # (B, h, L', L)
+                weights = scores.float().softmax(-1).to(dtype)  # softmax in float32
+                attended = torch.matmul(dropout(weights, self.dropout, self.training), v)
+            else:
+                attended = F.scaled_dot_product_attention(q, k, v)  # (B, h, L', d)
+        attended = attended.transpose(1, 2).flatten(2)  # (B, L', W)
+        return self.out_proj(attended)
+
+
+class EncoderLayer(nn.Module):
+    """Post-norm transformer encoder layer: nn.TransformerEncoderLayer(width, heads, ff_width,
+    dropout, activation="relu", batch_first=True) with the faster dropout and attention above;
+    `attention_dropout` (None = `dropout`) applies to the attention probabilities."""
+
+    def __init__(self, width: int, heads: int, ff_width: int, dropout: float,
+                 attention_dropout: float | None = None):
+        super().__init__()
+        self.self_attn = SelfAttention(width, heads,
+                                       dropout if attention_dropout is None else attention_dropout)
+        self.linear1 = nn.Linear(width, ff_width)
+        self.linear2 = nn.Linear(ff_width, width)
+        self.norm1 = nn.LayerNorm(width, eps=LAYER_NORM_EPS)
+        self.norm2 = nn.LayerNorm(width, eps=LAYER_NORM_EPS)
+        self.dropout = dropout
+
+    def forward(self, x: torch.Tensor, keep: slice | None = None) -> torch.Tensor:
+        """x (B, L, W) -> (B, L', W), the outputs at the positions in `keep` (all by default)."""
+        p, training = self.dropout, self.training
+        residual = x if keep is None else x[:, keep]  # (B, L', W)
+        attended = self.self_attn(x, keep)
+        y = self.norm1(residual + dropout(attended, p, training))
+        hidden = dropout(torch.relu(self.linear1(y)), p, training)
+        return self.norm2(y + dropout(self.linear2(hidden), p, training))
+
+
+class EncoderStack(nn.Module):
+    """`layers` EncoderLayers; forward(x, keep) computes the last layer only at `keep`.
+
+    x (B, L, W) -> (B, L', W). Its state dict has nn.TransformerEncoder's keys (layers.N....)."""
+
+    def __init__(self, width: int, heads: int, ff_width: int, dropout: float,
+                 attention_dropout: float | None, layers: int):
+        super().__init__()
+        self.layers = nn.ModuleList(
+            EncoderLayer(width, heads, ff_width, dropout, attention_dropout) for _ in range(layers))
+
+    def forward(self, x: torch.Tensor, keep: slice | None = None) -> torch.Tensor:
+        for layer in self.layers[:-1]:
+            x = layer(x)
+        return self.layers[-1](x, keep)
