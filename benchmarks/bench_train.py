@@ -38,9 +38,9 @@ What is measured (results on stdout as Markdown tables, progress on stderr, all 
    free-running decoder that motionpred's schedule reaches halfway through training), training
    FLOPs per window, the achieved TFLOP/s and its share of the matmul rate of that dtype.
    Training FLOPs = 3 x `models.flops_per_window` (forward once, backward about twice the
-   forward's work: an estimate, not a count). st_attention also with ``attention_dropout=0.0``
-   and with ``dropout=0.0``: dropout on the attention weights keeps PyTorch off its fused CPU
-   attention kernel.
+   forward's work: an estimate, not a count). st_attention also with ``attention_dropout=None``
+   (the paper's code: dropout on the attention probabilities too, which keeps the attention off
+   PyTorch's fused CPU kernel) and with ``dropout=0.0`` (no dropout anywhere).
 4. latency of one window, batch 1, through `Predictor.predict` (eval mode, no_grad, float32) on
    a (1, 120, 38, 3) input: median and 90th percentile over >= 50 calls after warm-up.
 
@@ -442,7 +442,8 @@ def training_configs(selected: list[str] | None) -> list[tuple[str, str, dict]]:
             continue
         rows.append((name, name, {}))
         if name == "st_attention":
-            rows.append(("st_attention (attention_dropout=0.0)", name, {"attention_dropout": 0.0}))
+            rows.append(("st_attention (attention_dropout=None, the paper's code)", name,
+                         {"attention_dropout": None}))
             rows.append(("st_attention (dropout=0.0)", name, {"dropout": 0.0}))
     return rows
 

@@ -67,9 +67,10 @@ class Config:
     ff_hidden: int = 1024  # width of the feed-forward block after the sum
     dropout: float = 0.1  # inside the encoder layers (residual branches, feed-forward)
     # on the attention probabilities. 0.0 by default, unlike the paper's code, whose
-    # nn.TransformerEncoderLayer drops them at `dropout` too (None restores that): dropping them
-    # needs the unfused attention, and training on CPU at the paper's size then runs at ~38
-    # instead of ~62-69 windows/s (benchmarks/bench_train.py, docs/benchmarks.md)
+    # nn.TransformerEncoderLayer drops them at `dropout` too (None restores that; on the command
+    # line --set model.attention_dropout=null): dropping them needs the unfused attention, and
+    # training on CPU at the paper's size then runs at ~34 instead of ~63 windows/s
+    # (benchmarks/bench_train.py, docs/benchmarks.md)
     attention_dropout: float | None = 0.0
     residual: bool = False  # add the last observed frame to the output (the paper: no)
     spatial: str = "channels"  # "channels": the paper's transposed stack; "joints": over joints
