@@ -131,11 +131,18 @@ def plot_curves(runs: Sequence[str | os.PathLike], out: str | os.PathLike, label
         ax_loss, ax_mae = axes[0]
         losses_seen = []
         mae_key = None
+        any_partial = False
         for k, (records, label) in enumerate(zip(series, labels)):
             color = f"C{k % 10}"
             xs = np.array([r["epoch"] if x == "epoch" else r.get("elapsed_s", np.nan) / 60 for r in records])
+            # an epoch cut short by the time budget saw fewer windows: its training loss is of
+            # those batches only, so it is drawn hollow
+            seen = np.array([r.get("windows", 0) for r in records])
+            partial = seen < seen.max()
+            any_partial = any_partial or bool(partial.any())
             train = np.array([r["train_loss"] for r in records], dtype=float)
             ax_loss.plot(xs, train, "-o", color=color, ms=3, lw=1.6, label=f"{label} train")
+            _hollow(ax_loss, xs[partial], train[partial], color)
             losses_seen.append(train)
             if all("val_loss" in r for r in records):
                 val = np.array([r["val_loss"] for r in records], dtype=float)
@@ -146,8 +153,9 @@ def plot_curves(runs: Sequence[str | os.PathLike], out: str | os.PathLike, label
                 mae_key = mae_key or key
                 mae = np.array([r["val_mae"][key] for r in records], dtype=float)
                 ax_mae.plot(xs, mae, "-o", color=color, ms=3, lw=1.6, label=label)
+                _hollow(ax_mae, xs[partial], mae[partial], color)
                 best = int(np.argmin(mae))
-                ax_mae.plot(xs[best], mae[best], "*", color=color, ms=10, mec="white", mew=0.6)
+                ax_mae.plot(xs[best], mae[best], "*", color=color, ms=10, mec="white", mew=0.6, zorder=4)
         values = np.concatenate(losses_seen)
         values = values[np.isfinite(values) & (values > 0)]
         if len(values) and values.max() / values.min() > LOG_SCALE_RATIO:
@@ -162,12 +170,21 @@ def plot_curves(runs: Sequence[str | os.PathLike], out: str | os.PathLike, label
             ax_mae.set(xlabel=xlabel, ylabel=f"validation MAE@{mae_key} (rad)",
                        title=f"validation Euler MAE at {mae_key} frames (★ best)")
             ax_mae.legend(loc="best", frameon=False)
+        if any_partial:
+            fig.text(0.5, 0.0, "hollow markers: an epoch cut short by the time budget (its training loss "
+                     "covers the batches it ran)", ha="center", va="bottom", fontsize=7.5, color="#555555")
+            fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))
         if x == "epoch":
             from matplotlib.ticker import MaxNLocator
 
             for ax in (ax_loss, ax_mae):
                 ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         return _save(fig, out)
+
+
+def _hollow(ax, xs: np.ndarray, ys: np.ndarray, color: str) -> None:
+    if len(xs):
+        ax.plot(xs, ys, "o", ms=5.5, mfc="white", mec=color, mew=1.4, zorder=3)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -196,36 +213,53 @@ class HorizonCurve:
 
 def plot_horizon(curves: Sequence[HorizonCurve], fps: float, out: str | os.PathLike,
                  title: str = "", marks: Sequence[int] = ()) -> Path:
-    """MAE against horizon: frames below, milliseconds above; `marks` are the reported horizons."""
+    """MAE against horizon: frames below, milliseconds above; `marks` are the reported horizons.
+
+    With a baseline curve, a second panel shows each model's change against it (%), where
+    differences too small to see on the first are plain."""
     out = _check_out(out)
     if not curves:
         raise MotionpredError("plot horizon needs at least one curve")
-    with _figure((6.4, 4.0)) as (fig, axes):
+    baseline = next((c for c in curves if c.baseline), None)
+    models = [c for c in curves if not c.baseline]
+    relative = baseline is not None and bool(models)
+    longest = max(len(c.mae) for c in curves)
+    with _figure((10.0 if relative else 6.4, 4.0), 1, 2 if relative else 1) as (fig, axes):
         ax = axes[0, 0]
-        k = 0
+        colors = {id(c): f"C{k % 10}" for k, c in enumerate(models)}
         for c in curves:
             frames = np.arange(1, len(c.mae) + 1)
-            if c.baseline:
-                ax.plot(frames, c.mae, "--", color=BASELINE_COLOR, lw=1.6, label=c.label)
-            else:
-                ax.plot(frames, c.mae, "-", color=f"C{k % 10}", lw=1.8, label=c.label)
-                k += 1
-            for h in marks:
-                if 1 <= h <= len(c.mae):
-                    ax.plot(h, c.mae[h - 1], "o", ms=3.5, color=BASELINE_COLOR if c.baseline else f"C{(k - 1) % 10}")
-        ax.set(xlabel="horizon (frames)", ylabel="Euler MAE (rad, cumulative over frames)",
-               xlim=(0.5, max(len(c.mae) for c in curves) + 0.5))
+            style = {"ls": "--", "color": BASELINE_COLOR, "lw": 1.6} if c.baseline else \
+                {"ls": "-", "color": colors[id(c)], "lw": 1.8}
+            ax.plot(frames, c.mae, label=c.label, **style)
+            at = [h for h in marks if 1 <= h <= len(c.mae)]
+            ax.plot(at, c.mae[np.array(at, dtype=int) - 1], "o", ms=3.5, color=style["color"])
+        ax.set(ylabel="Euler MAE (rad, cumulative over frames)")
         ax.set_ylim(bottom=0)
-        if marks:
-            ax.set_xticks(list(marks))
-        top = ax.secondary_xaxis("top", functions=(lambda f: f * 1000 / fps, lambda ms: ms * fps / 1000))
-        top.set_xlabel("horizon (ms)")
-        if marks:
-            top.set_xticks([h * 1000 / fps for h in marks])
-        ax.spines["top"].set_visible(True)
-        if title:
-            ax.set_title(title)
         ax.legend(loc="upper left", frameon=False)
+        if relative:
+            rel = axes[0, 1]
+            rel.axhline(0.0, ls="--", color=BASELINE_COLOR, lw=1.2, label=baseline.label)
+            for c in models:
+                n = min(len(c.mae), len(baseline.mae))
+                change = 100.0 * (c.mae[:n] / baseline.mae[:n] - 1.0)
+                rel.plot(np.arange(1, n + 1), change, color=colors[id(c)], lw=1.8, label=c.label)
+                at = [h for h in marks if 1 <= h <= n]
+                rel.plot(at, change[np.array(at, dtype=int) - 1], "o", ms=3.5, color=colors[id(c)])
+            rel.set(ylabel=f"change against {baseline.label} (%)")
+            rel.legend(loc="best", frameon=False)
+        for a in axes[0]:
+            a.set_xlabel("horizon (frames)")
+            a.set_xlim(0.5, longest + 0.5)
+            if marks:
+                a.set_xticks(list(marks))
+            top = a.secondary_xaxis("top", functions=(lambda f: f * 1000 / fps, lambda ms: ms * fps / 1000))
+            top.set_xlabel("horizon (ms)")
+            if marks:
+                top.set_xticks([h * 1000 / fps for h in marks])
+            a.spines["top"].set_visible(True)
+        if title:
+            fig.suptitle(title, fontsize=10)
         return _save(fig, out)
 
 
@@ -337,7 +371,7 @@ def plot_joint(data: PreparedData, joint: str, axis: str, out: str | os.PathLike
                        label=f"mean ± {k:g}·std")
             counted = keep & np.isfinite(values)
             beyond_band = counted & (np.abs(values - mean) > k * std) if std > 0 else np.zeros_like(counted)
-            notes = [f"beyond ±{k:g}·std: {int(beyond_band.sum())} frames"]
+            notes = [f"beyond ±{k:g}·std: {_frames(int(beyond_band.sum()))}"]
             if lo_b is not None:
                 ax.axhline(lo_b, color=BOUND_COLOR, lw=1.0, ls="--", label=f"percentiles {lo:g} / {hi:g}")
                 ax.axhline(hi_b, color=BOUND_COLOR, lw=1.0, ls="--")
@@ -347,12 +381,12 @@ def plot_joint(data: PreparedData, joint: str, axis: str, out: str | os.PathLike
                 outside = counted & ((values < lo_b) | (values > hi_b))
                 ax.plot(t[outside], np.clip(values[outside], *ylim), "o", ms=3.2, color=PENALISED_COLOR,
                         mec="none", label="penalised by the outlier loss")
-                notes.insert(0, f"outside the percentiles: {int(outside.sum())} frames")
+                notes.insert(0, f"outside the percentiles: {_frames(int(outside.sum()))}")
                 excluded = ~keep & np.isfinite(values)
                 if excluded.any():
                     ax.plot(t[excluded], np.clip(values[excluded], *ylim), "x", ms=4, color=EXCLUDED_COLOR,
                             label=f"|value| > {data.meta['kinematics']['max_delta']:g} (a wrap: left out)")
-                    notes.append(f"left out as wraps: {int(excluded.sum())}")
+                    notes.append(f"left out as wraps: {_frames(int(excluded.sum()))}")
             elif constant:
                 notes = ["constant in the training split"]
             ax.set_ylabel(f"{quantity} ({UNITS[quantity]})")
@@ -371,6 +405,10 @@ def plot_joint(data: PreparedData, joint: str, axis: str, out: str | os.PathLike
         fig.suptitle(f"{joint} {axis} — {info['name']} ({info['split']}, {data.fps:g} fps; "
                      f"kinematics: {kin_name})", fontsize=10)
         return _save(fig, out)
+
+
+def _frames(count: int) -> str:
+    return f"{count} frame" if count == 1 else f"{count} frames"
 
 
 def _legend_label(name: str) -> str:
@@ -427,7 +465,8 @@ def plot_sweep(keys: Sequence[str], rows: Sequence[dict], out: str | os.PathLike
             if n == 0:
                 split = "validation" if metric.startswith("val") else "test"
                 ax.set_ylabel(f"{split} MAE@{horizon} (rad)")
-        axes[0, -1].legend(loc="best", frameon=False)
+        handles, labels = axes[0, -1].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), frameon=False)
         fig.suptitle(title or f"sweep: {len(rows)} combinations", fontsize=10)
         return _save(fig, out)
 

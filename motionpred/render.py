@@ -58,7 +58,7 @@ CAMERA_SIDE_DEG = 35.0  # azimuth from the subject's front towards its left: a t
 DEFAULT_AZIMUTH_DEG = -60.0  # matplotlib's default, when the skeleton has no left/right joints
 LIMIT_MARGIN = 1.08  # the axes reach this much beyond the farthest joint
 MIN_WIDTH_SHARE = 0.8  # the floor is at least this share of the motion's height wide
-BOX_ZOOM = 1.1  # matplotlib's 3D box leaves wide margins; this fills the panel
+BOX_ZOOM = 1.2  # matplotlib's 3D box leaves wide margins; this fills the panel
 FLOOR_LINES = 7  # grid lines per direction on the floor
 SIDES = ("left", "right", "centre")
 
@@ -71,6 +71,7 @@ BONE_WIDTH = 2.6
 TRUTH_WIDTH = 4.0  # the ghost is drawn wider than the prediction, so both stay visible where they agree
 FLOOR_COLOR = "#d9d9d9"
 LEGEND_INCHES = 0.6  # room below the panels for the legend
+HEADER_SHARE = 0.17  # top share of a panel for its title and frame counter
 
 
 @dataclass
@@ -331,7 +332,7 @@ def _figure(panels: Sequence[Panel], config: RenderConfig):
                  dpi=config.dpi, facecolor="white")
     canvas = FigureCanvasAgg(fig)
     bottom = legend_inches / (rows * config.panel_inches + legend_inches)
-    fig.subplots_adjust(left=0, right=1, top=1, bottom=bottom, wspace=0, hspace=0)
+    cell_w, cell_h = 1.0 / columns, (1.0 - bottom) / rows  # figure fractions of one panel
 
     all_positions = []
     for p in panels:
@@ -349,7 +350,9 @@ def _figure(panels: Sequence[Panel], config: RenderConfig):
 
     artists = []
     for k, (p, (pos, truth)) in enumerate(zip(panels, all_positions)):
-        ax = fig.add_subplot(rows, columns, k + 1, projection="3d", computed_zorder=False)
+        # the top of each panel holds its title and frame counter; the 3D box fills the rest
+        x0, y0 = (k % columns) * cell_w, bottom + (rows - 1 - k // columns) * cell_h
+        ax = fig.add_axes((x0, y0, cell_w, cell_h * (1 - HEADER_SHARE)), projection="3d", computed_zorder=False)
         both = np.concatenate([a for a in (pos, truth) if a is not None])  # (N, J, 3)
         centre = (both.min((0, 1)) + both.max((0, 1))) / 2
         floor = float(both[..., 2].min())
@@ -370,9 +373,9 @@ def _figure(panels: Sequence[Panel], config: RenderConfig):
         ghost = [ax.plot([], [], [], color=TRUTH_COLOR, alpha=TRUTH_ALPHA, lw=TRUTH_WIDTH,
                          solid_capstyle="round", zorder=1)[0] for _ in bones]
         lines = [ax.plot([], [], [], lw=BONE_WIDTH, solid_capstyle="round", zorder=2)[0] for _ in bones]
-        ax.text2D(0.5, 0.98, p.title, transform=ax.transAxes, ha="center", va="top", fontsize=10)
-        status = ax.text2D(0.5, 0.865, "", transform=ax.transAxes, ha="center", va="top", fontsize=9,
-                           family="monospace")
+        fig.text(x0 + cell_w / 2, y0 + cell_h - 0.02 * cell_h, p.title, ha="center", va="top", fontsize=10)
+        status = fig.text(x0 + cell_w / 2, y0 + cell_h * (1 - HEADER_SHARE), "", ha="center", va="bottom",
+                          fontsize=9, family="monospace")
         artists.append(_PanelArtists(p, pos, truth, bones, lines, ghost, status))
 
     def pair(colors):

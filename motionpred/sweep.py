@@ -30,7 +30,6 @@ import logging
 import os
 import re
 import shutil
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -208,8 +207,7 @@ def _train_one(cfg: Config, run: Path, progress: bool) -> dict:
     return record
 
 
-def _evaluate_one(cfg: Config, run: Path, values: dict[str, str], data: PreparedData, train_record: dict,
-                  train_seconds: float | None) -> dict:
+def _evaluate_one(cfg: Config, run: Path, values: dict[str, str], data: PreparedData, train_record: dict) -> dict:
     from motionpred.predict import Predictor
     from motionpred.train import choose_device
 
@@ -219,9 +217,8 @@ def _evaluate_one(cfg: Config, run: Path, values: dict[str, str], data: Prepared
               "parameters": sum(p.numel() for p in predictor.model.parameters()),
               **train_record, **_scores(predictor, data, cfg.train.eval_batch_size)}
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    result["train_minutes"] = records[-1].get("elapsed_s", 0.0) / 60 if records else 0.0
-    if train_seconds is not None:
-        result["wall_minutes"] = train_seconds / 60
+    # wall-clock minutes of the run: its training and its per-epoch validation
+    result["run_minutes"] = records[-1].get("elapsed_s", 0.0) / 60 if records else 0.0
     _write_json(run / RESULT_FILE, result)
     return result
 
@@ -257,12 +254,12 @@ def summary_table(keys: Sequence[str], rows: Sequence[dict]) -> tuple[list[str],
     for metric in METRICS.values():
         if any(r.get(metric) for r in rows):
             columns += [f"{metric}@{h}" for h in horizons]
-    columns += ["epochs", "stopped", "train_minutes", "parameters"]
+    columns += ["epochs", "stopped", "run_minutes", "parameters"]
     flat = []
     for rank, r in enumerate(rows, start=1):
         row = {"rank": rank, "slug": r["slug"], **{k: r["values"].get(k, "") for k in keys},
                "epochs": r.get("epochs", ""), "stopped": r.get("stopped", ""),
-               "train_minutes": r.get("train_minutes", ""), "parameters": r.get("parameters", "")}
+               "run_minutes": r.get("run_minutes", ""), "parameters": r.get("parameters", "")}
         for metric in METRICS.values():
             for h, v in r.get(metric, {}).items():
                 row[f"{metric}@{h}"] = v
@@ -284,7 +281,8 @@ def write_summary(out: Path, keys: Sequence[str], rows: Sequence[dict], baseline
             "radians, cumulative over frames), best first.", "",
             format_table(flat, columns), ""]
     if baseline:
-        parts = [f"{m} {baseline[m][horizon]:.4g}" for m in METRICS.values() if baseline.get(m) and horizon in baseline[m]]
+        parts = [f"{m} {baseline[m][horizon]:.4g}" for m in METRICS.values()
+                 if baseline.get(m) and horizon in baseline[m]]
         text += [f"zero-velocity baseline @{horizon}: {', '.join(parts)}", ""]
     atomic_write_text(out / f"{SUMMARY_STEM}.md", "\n".join(text))
     _write_json(out / f"{SUMMARY_STEM}.json", {"keys": list(keys), "rows": list(rows), "baseline": baseline})
@@ -338,16 +336,13 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
             result.skipped.append(name)
             result.rows.append(_read_json(run / RESULT_FILE))
             continue
-        seconds = None
         if (run / TRAIN_FILE).exists():
             train_record = _read_json(run / TRAIN_FILE)
         else:
             log.info("%s: training", where)
-            start = time.perf_counter()
             train_record = _train_one(cfg, run, progress)
-            seconds = time.perf_counter() - start
             result.trained.append(name)
-        row = _evaluate_one(cfg, run, values, data, train_record, seconds)
+        row = _evaluate_one(cfg, run, values, data, train_record)
         result.rows.append(row)
         h = last_horizon([row])
         log.info("%s: %d epochs (%s), validation MAE@%s %s", where, row["epochs"], row["stopped"], h,

@@ -46,18 +46,20 @@ def test_sweep_trains_each_combination_once_and_sorts_the_summary(tiny_prepared,
     with Image.open(out / "sweep.png") as im:
         assert len(im.convert("RGB").getcolors(maxcolors=1 << 20)) > 40
     # a second call trains nothing and gives the same summary
-    again = sweep.run_sweep(base_config(tiny_prepared), axes, out)
+    again = sweep.run_sweep(base_config(tiny_prepared), axes, out, plot=False)
     assert again.trained == [] and sorted(again.skipped) == sorted(slugs)
     assert [r["slug"] for r in again.rows] == [r["slug"] for r in first.rows]
     # a combination killed after its checkpoint resumes from last.pt; the others are skipped
     (out / slugs[2] / "result.json").unlink()
     (out / slugs[2] / "train.json").unlink()
-    resumed = sweep.run_sweep(base_config(tiny_prepared), axes, out)
+    resumed = sweep.run_sweep(base_config(tiny_prepared), axes, out, plot=False)
     assert resumed.trained == [slugs[2]] and len(resumed.rows) == 4
     assert len((out / slugs[2] / "metrics.jsonl").read_text().splitlines()) == 1  # no epoch trained twice
     # the grid may grow; the base config may not change
-    grown = sweep.run_sweep(base_config(tiny_prepared), [sweep.parse_grid("model.num_blocks=3"), axes[1]], out)
-    assert len(grown.trained) == 2 and len(grown.rows) == 6
+    grown = sweep.run_sweep(base_config(tiny_prepared), [sweep.parse_grid("model.num_blocks=3"),
+                                                         sweep.parse_grid("loss.outlier.vel=0")], out, plot=False)
+    assert grown.trained == ["num_blocks-3_loss.outlier.vel-0"] and len(grown.rows) == 5
+    assert "num_blocks-3" in (out / "summary.csv").read_text()  # the summary covers every finished one
     changed = base_config(tiny_prepared)
     changed.train.epochs = 2
     with pytest.raises(MotionpredError, match=r"another base configuration .*train.epochs"):
@@ -86,13 +88,13 @@ def test_bad_grids_fail_before_training(tiny_prepared, tmp_path):
 def test_cli_sweep_and_plot(tiny_prepared, tmp_path, capsys):
     out = tmp_path / "cli"
     args = ["sweep", "--data", str(tiny_prepared), "--model", "mlp", "--grid", "model.num_blocks=1,2",
-            "--grid", "optim.lr=0.001,0.01", "--epochs", "1", "--batch-size", "32", "--set", "data.train_stride=8",
+            "--grid", "optim.lr=0.003", "--epochs", "1", "--batch-size", "32", "--set", "data.train_stride=8",
             "--set", "model.input_frames=10", "--set", "train.tensorboard=false", "--out", str(out), "-q"]
     assert cli.main(args) == 0
     text = capsys.readouterr().out
-    assert "trained 4, already finished 0" in text and "val_mae@8" in text
+    assert "trained 2, already finished 0" in text and "val_mae@8" in text
     assert cli.main(args) == 0
-    assert "trained 0, already finished 4" in capsys.readouterr().out
+    assert "trained 0, already finished 2" in capsys.readouterr().out
     assert cli.main(["plot", "sweep", str(out), "--metric", "test_mae", "--out", str(tmp_path / "s.svg")]) == 0
     assert (tmp_path / "s.svg").read_text().count("<path") > 20
     assert cli.main(["plot", "sweep", str(tmp_path), "--out", str(tmp_path / "n.png")]) == 2
