@@ -308,6 +308,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         for w in windows:
             panels += [render.window_panel(p, data, args.split, w, args.observed) for p in predictors]
     columns = args.columns or (len(predictors) if len(predictors) > 1 and len(windows) > 1 else None)
+    if not args.verbose:  # matplotlib logs the whole ffmpeg command line at INFO
+        logging.getLogger("matplotlib").setLevel(logging.WARNING)
     result = render.render(panels, args.out, render.RenderConfig(panel_inches=args.size, columns=columns))
     print(f"{result.path}: {len(panels)} panel(s), {result.frames} frames shown of {result.source_frames} "
           f"at {panels[0].fps:g} fps (every {result.step}), rendered in {result.seconds:.1f} s")

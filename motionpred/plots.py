@@ -35,6 +35,8 @@ PNG_DPI = 150
 AXES = ("x", "y", "z")
 QUANTITIES = ("angle", "velocity", "acceleration")
 UNITS = {"angle": "rad", "velocity": "rad/frame", "acceleration": "rad/frame²"}
+# y half-range (rad) around a value that never changes, instead of an axis of 1e-17 ticks
+CONSTANT_HALF_RANGE = 0.5
 # a loss curve spanning more than this ratio is drawn on a log scale
 LOG_SCALE_RATIO = 20.0
 BASELINE_COLOR = "#222222"
@@ -333,7 +335,11 @@ def plot_joint(data: PreparedData, joint: str, axis: str, out: str | os.PathLike
     """A joint axis of a clip over time: angle, velocity and acceleration (three rows) with the
     training split's mean +- k std (shaded) and lo/hi percentiles (dashed, velocity and
     acceleration: the outlier loss's bounds), the values outside the percentiles marked (the
-    frames the outlier loss penalises) and the count beyond the band (what deviation:k penalises)."""
+    frames the outlier loss penalises) and the count beyond the band (what deviation:k penalises).
+
+    axis is the axis-angle component for the angle; for the velocity and acceleration it is that
+    component of the axis-angle differences (kin="aa") or of the angular velocity in the joint's
+    moving frame (kin="rot"), as the losses compute them."""
     out = _check_out(out)
     if axis not in AXES:
         raise MotionpredError(f"axis must be one of {', '.join(AXES)}, got {axis!r}")
@@ -387,8 +393,11 @@ def plot_joint(data: PreparedData, joint: str, axis: str, out: str | os.PathLike
                     ax.plot(t[excluded], np.clip(values[excluded], *ylim), "x", ms=4, color=EXCLUDED_COLOR,
                             label=f"|value| > {data.meta['kinematics']['max_delta']:g} (a wrap: left out)")
                     notes.append(f"left out as wraps: {_frames(int(excluded.sum()))}")
-            elif constant:
+            if std == 0:
                 notes = ["constant in the training split"]
+                shown = values[counted]
+                if not len(shown) or np.ptp(shown) == 0:
+                    ax.set_ylim(mean - CONSTANT_HALF_RANGE, mean + CONSTANT_HALF_RANGE)
             ax.set_ylabel(f"{quantity} ({UNITS[quantity]})")
             ax.text(0.995, 0.97, "   ".join(notes), transform=ax.transAxes, ha="right", va="top",
                     fontsize=7.5, color="#444444", bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1.5})

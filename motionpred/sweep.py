@@ -310,6 +310,9 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
     _check_axes(axes)
     if not base.data.path:
         raise MotionpredError("no prepared data: pass --data DIR (a folder made by `motionpred prepare`)")
+    # an absolute data path: a later call from another folder is the same sweep
+    base = Config.from_dict(base.to_dict())
+    base.data.path = str(Path(base.data.path).resolve())
     data = PreparedData(base.data.path)
     combos = combinations(axes)
     configs = []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -67,6 +69,16 @@ def test_grid_puts_panels_side_by_side_and_mp4_needs_ffmpeg(tiny_prepared, tmp_p
     with pytest.raises(MotionpredError, match="animations are"):
         render.render(panels, tmp_path / "g.png", SMALL)
     assert not (tmp_path / "g.mp4").exists()
+
+
+@pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="ffmpeg not installed: MP4 output is unavailable")
+def test_mp4_when_ffmpeg_is_installed(tiny_prepared, tmp_path):
+    data = PreparedData(tiny_prepared)
+    result = render.render([render.window_panel(zero_velocity_predictor(data), data, "test", 0)],
+                           tmp_path / "w.mp4", SMALL)
+    assert result.frames == 28 and result.step == 1  # MP4 shows every frame at the window's fps
+    header = (tmp_path / "w.mp4").read_bytes()[:12]
+    assert header[4:8] == b"ftyp"
 
 
 def test_file_panel_continues_a_file_on_its_own_skeleton(tiny_prepared, tmp_path):
