@@ -69,3 +69,11 @@ def test_convert_expmap_to_npz_and_bvh(tmp_path, capsys):
     original = motionpred.load(clip).resample(60)
     assert np.allclose(back.positions(), original.positions(), atol=1e-3)
     assert cli.main(["convert", str(clip), "--out", str(tmp_path / "clip.xyz")]) == 2
+
+
+def test_train_with_refused_hparams_exits_2_without_traceback(tiny_prepared, tmp_path):
+    proc = run_module("train", "--data", str(tiny_prepared), "--model", "st_attention",
+                      "--set", "model.heads=3", "--epochs", "1", "--out", str(tmp_path / "run"))
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and "heads" in proc.stderr and "st_attention" in proc.stderr
+    assert not (tmp_path / "run" / "last.pt").exists()

@@ -37,6 +37,10 @@ class UnknownHparamError(MotionpredError, TypeError):
     """A hyperparameter that the model's Config does not have."""
 
 
+class HparamValueError(MotionpredError, ValueError):
+    """A hyperparameter value (or combination, e.g. heads not dividing hidden) the model refuses."""
+
+
 def names() -> list[str]:
     """The registered model names, sorted."""
     return sorted(MODELS)
@@ -60,7 +64,8 @@ def build(name: str, num_joints: int, joint_dim: int, src_len: int, tgt_len: int
           **hparams) -> nn.Module:
     """Build model `name` for D = num_joints * joint_dim features, src_len observed and tgt_len
     predicted frames. hparams are fields of ``config_class(name)``; unknown ones raise
-    UnknownHparamError (a MotionpredError and a TypeError) naming them and the known ones."""
+    UnknownHparamError (a MotionpredError and a TypeError) naming them and the known ones; values
+    the model refuses raise HparamValueError (a MotionpredError and a ValueError)."""
     cls = model_class(name)
     known = [field.name for field in dataclasses.fields(cls.config_type)]
     unknown = sorted(set(hparams) - set(known))
@@ -72,7 +77,12 @@ def build(name: str, num_joints: int, joint_dim: int, src_len: int, tgt_len: int
     for size_name, value in sizes.items():
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"{size_name} must be a positive int, got {value!r}")
-    return cls(num_joints, joint_dim, src_len, tgt_len, **hparams)
+    try:
+        return cls(num_joints, joint_dim, src_len, tgt_len, **hparams)
+    except HparamValueError:
+        raise
+    except ValueError as err:  # the model's own checks: a user error, reported without traceback
+        raise HparamValueError(f"model {name!r}: {err}") from None
 
 
 # FlopCounterMode (torch 2.13) has no formula for two CPU kernels these models reach: the oneDNN
@@ -127,5 +137,5 @@ def flops_per_window(model: nn.Module) -> int:
     return int(counter.get_total_flops())
 
 
-__all__ = ["MODELS", "UnknownHparamError", "build", "config_class", "flops_per_window",
+__all__ = ["MODELS", "HparamValueError", "UnknownHparamError", "build", "config_class", "flops_per_window",
            "model_class", "names"]
