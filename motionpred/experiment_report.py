@@ -1,0 +1,666 @@
+"""Statistics, claim verdicts and the Markdown report of an experiment grid.
+
+Pure functions: no training, no files, no printing. They take the cell results written by
+`motionpred.experiments` (one dict per cell; see `experiments.run_cell`) and return plain dicts
+and strings, so every number in the report can be checked against a direct computation.
+
+Conventions:
+- MAE is fairmotion's Euler-angle MAE (radians, cumulative over frames), keyed by horizon as a
+  string ("6", "12", ...), as `motionpred.evaluate` writes it.
+- A *paired* comparison pairs runs with the same seed (same initialisation and data order):
+  d_i = a_i - b_i. Its interval is Student's t over the d_i (``scipy.stats.ttest_rel``). The
+  relative change is the mean of the per-pair changes 100 * d_i / b_i, with its own t interval.
+- Two different models share no initialisation, so model against model is an unpaired Welch
+  interval (``scipy.stats.ttest_ind(equal_var=False)``), relative to the mean of the reference.
+- A claim's *effect* is oriented so that positive means "as the paper claims". It HOLDS when the
+  whole 95 % interval is above zero, DOES NOT HOLD when the whole interval is below the smallest
+  effect that would still count as the claim (its margin), and is INCONCLUSIVE otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence
+
+import numpy as np
+from scipy import stats
+
+CONFIDENCE = 0.95
+HOLDS, DOES_NOT_HOLD, INCONCLUSIVE = "HOLDS", "DOES NOT HOLD", "INCONCLUSIVE"
+# The paper's sizes: "approximately a 3% improvement after frame 6" (outlier loss) and "a 20%
+# improvement" (spatio-temporal model over seq2seq).
+PAPER_OUTLIER_GAIN_PCT = 3.0
+PAPER_ATTENTION_GAIN_PCT = 20.0
+# "About X %": an effect below half of X is not the claimed effect.
+ABOUT_SHARE = 0.5
+# Claims without a size ("makes results worse"): an effect under 1 % of MAE is no effect.
+NEGLIGIBLE_PCT = 1.0
+# Claim 4 compares epoch-to-epoch jitter of the validation loss: under 10 % is no difference.
+STEADINESS_MARGIN_PCT = 10.0
+MAE_DIGITS = 3
+
+
+# ----------------------------------------------------------------------------------------------
+# statistics
+
+def mean_std(values: Sequence[float]) -> dict:
+    """{"n", "mean", "std"}: sample std (ddof 1); std is None for fewer than two values."""
+    x = np.asarray(values, dtype=np.float64)
+    n = int(x.size)
+    return {"n": n, "mean": float(x.mean()) if n else None, "std": float(x.std(ddof=1)) if n > 1 else None}
+
+
+def t_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> dict:
+    """Mean of `values` with its Student t interval: {"n", "mean", "lo", "hi"}; lo/hi None if n < 2."""
+    x = np.asarray(values, dtype=np.float64)
+    n = int(x.size)
+    out = {"n": n, "mean": float(x.mean()) if n else None, "lo": None, "hi": None}
+    if n >= 2:
+        half = stats.t.ppf(0.5 + confidence / 2, n - 1) * x.std(ddof=1) / math.sqrt(n)
+        out["lo"], out["hi"] = out["mean"] - float(half), out["mean"] + float(half)
+    return out
+
+
+def paired_difference(a: Sequence[float], b: Sequence[float], confidence: float = CONFIDENCE) -> dict:
+    """a against b, pair by pair (same seeds, same order).
+
+    Returns {"n", "mean", "lo", "hi"} of d_i = a_i - b_i and {"rel", "rel_lo", "rel_hi"} of
+    100 * d_i / b_i (percent); interval ends are None when n < 2."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"paired_difference: {a.shape} values against {b.shape}")
+    diff = t_interval(a - b, confidence)
+    rel = t_interval(100.0 * (a - b) / b, confidence)
+    return {**diff, "rel": rel["mean"], "rel_lo": rel["lo"], "rel_hi": rel["hi"]}
+
+
+def welch_difference(a: Sequence[float], b: Sequence[float], confidence: float = CONFIDENCE) -> dict:
+    """mean(a) - mean(b) with Welch's interval, unpaired; the relative figures are percent of
+    mean(b). Keys as `paired_difference`, plus "df" (Welch-Satterthwaite)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    diff = float(a.mean() - b.mean()) if a.size and b.size else None
+    out = {"n": [int(a.size), int(b.size)], "mean": diff, "lo": None, "hi": None, "df": None,
+           "rel": None if diff is None else 100.0 * diff / float(b.mean()), "rel_lo": None, "rel_hi": None}
+    if a.size >= 2 and b.size >= 2:
+        va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+        se = math.sqrt(va + vb)
+        # Welch-Satterthwaite degrees of freedom; with no spread at all the interval is a point anyway
+        df = ((va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1)) if se > 0
+              else float(a.size + b.size - 2))
+        half = float(stats.t.ppf(0.5 + confidence / 2, df)) * se
+        out.update(lo=diff - half, hi=diff + half, df=float(df),
+                   rel_lo=100.0 * (diff - half) / float(b.mean()), rel_hi=100.0 * (diff + half) / float(b.mean()))
+    return out
+
+
+def variance_ratio(a: Sequence[float], b: Sequence[float], confidence: float = CONFIDENCE) -> dict:
+    """var(a) / var(b) with its F interval (normal data): {"ratio", "lo", "hi"}; None where undefined."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    out = {"ratio": None, "lo": None, "hi": None}
+    if a.size < 2 or b.size < 2 or b.var(ddof=1) == 0:
+        return out
+    ratio = float(a.var(ddof=1) / b.var(ddof=1))
+    tail = (1 - confidence) / 2
+    dfa, dfb = a.size - 1, b.size - 1
+    out.update(ratio=ratio, lo=ratio / float(stats.f.ppf(1 - tail, dfa, dfb)),
+               hi=ratio / float(stats.f.ppf(tail, dfa, dfb)))
+    return out
+
+
+def steadiness(val_losses: Sequence[float]) -> float | None:
+    """Mean absolute epoch-to-epoch change of the validation loss; None with fewer than 2 epochs."""
+    x = np.asarray([v for v in val_losses if v is not None], dtype=np.float64)
+    return float(np.abs(np.diff(x)).mean()) if x.size >= 2 else None
+
+
+def verdict(lo: float | None, hi: float | None, margin: float) -> str:
+    """The verdict on an effect oriented in the claim's favour (percent), from its interval."""
+    if lo is None or hi is None:
+        return INCONCLUSIVE
+    if lo > 0:
+        return HOLDS
+    if hi < margin:
+        return DOES_NOT_HOLD
+    return INCONCLUSIVE
+
+
+def combine(verdicts: Iterable[str]) -> str:
+    """One verdict for a claim judged at several horizons: it holds where it holds at all of them,
+    and does not hold as soon as it fails at one."""
+    verdicts = list(verdicts)
+    if not verdicts:
+        return INCONCLUSIVE
+    if all(v == HOLDS for v in verdicts):
+        return HOLDS
+    if any(v == DOES_NOT_HOLD for v in verdicts):
+        return DOES_NOT_HOLD
+    return INCONCLUSIVE
+
+
+# ----------------------------------------------------------------------------------------------
+# aggregation
+
+def _ok(cell: dict) -> bool:
+    return cell.get("mae") is not None
+
+
+def group_key(cell: dict) -> tuple[str, str, str]:
+    """(variant, loss name, optimizer name) of a cell result."""
+    c = cell["config"]["cell"]
+    return c["variant"], c["loss"], c["optim"]["name"]
+
+
+def groups(cells: Sequence[dict]) -> dict[tuple[str, str, str], list[dict]]:
+    """Successful cells by (variant, loss, optimizer), in the order first seen, seeds sorted."""
+    out: dict[tuple[str, str, str], list[dict]] = {}
+    for cell in cells:
+        if _ok(cell):
+            out.setdefault(group_key(cell), []).append(cell)
+    for members in out.values():
+        members.sort(key=lambda c: -1 if c["config"]["cell"]["seed"] is None else c["config"]["cell"]["seed"])
+    return out
+
+
+def _by_seed(members: list[dict]) -> dict[int | None, dict]:
+    return {c["config"]["cell"]["seed"]: c for c in members}
+
+
+def summarize_group(members: list[dict], horizons: Sequence[str]) -> dict:
+    """Mean and std over seeds of everything the report shows for one (variant, loss, optimizer)."""
+    first = members[0]["config"]["cell"]
+    actions = list(members[0].get("per_action", {}))
+    summary = {
+        "variant": first["variant"], "model": first["model"], "loss": first["loss"], "loss_spec": first["loss_spec"],
+        "optim": first["optim"]["name"], "optim_config": first["optim"], "n": len(members),
+        "seeds": [c["config"]["cell"]["seed"] for c in members],
+        "mae": {h: mean_std([c["mae"][h] for c in members]) for h in horizons},
+        "per_action": {a: {h: mean_std([c["per_action"][a]["mae"][h] for c in members]) for h in horizons}
+                       for a in actions},
+        "action_windows": {a: members[0]["per_action"][a]["windows"] for a in actions},
+        "plausibility": {k: mean_std([c["plausibility"]["prediction"][k] for c in members])
+                         for k in ("velocity", "acceleration", "jump")},
+        "wall_s": mean_std([c["wall_s"] for c in members]),
+        "epochs": mean_std([c["epochs"] for c in members]),
+    }
+    vals = [c["best_val_mae"][horizons[-1]] for c in members if c.get("best_val_mae")]
+    summary["best_val_mae_last"] = mean_std(vals) if vals else None
+    return summary
+
+
+def paired_comparisons(grouped: dict, base_loss: str, horizons: Sequence[str]) -> list[dict]:
+    """Every loss against `base_loss` for the same variant and optimizer, over their common seeds."""
+    out = []
+    for (variant, loss, optim), members in grouped.items():
+        base = grouped.get((variant, base_loss, optim))
+        if loss == base_loss or base is None:
+            continue
+        a, b = _by_seed(members), _by_seed(base)
+        seeds = sorted(s for s in set(a) & set(b) if s is not None)
+        if not seeds:
+            continue
+        out.append({"variant": variant, "loss": loss, "base": base_loss, "optim": optim, "seeds": seeds,
+                    "n": len(seeds),
+                    "horizons": {h: paired_difference([a[s]["mae"][h] for s in seeds],
+                                                      [b[s]["mae"][h] for s in seeds]) for h in horizons}})
+    return out
+
+
+def _pairs(grouped: dict, variant: str | None, loss: str, base: str, horizon: str) -> tuple[list, list]:
+    """(loss values, base values) over common seeds, for one variant or pooled over all."""
+    a_vals, b_vals = [], []
+    for (v, l, o), members in grouped.items():
+        if l != loss or (variant is not None and v != variant):
+            continue
+        base_members = grouped.get((v, base, o))
+        if base_members is None:
+            continue
+        a, b = _by_seed(members), _by_seed(base_members)
+        for s in sorted(x for x in set(a) & set(b) if x is not None):
+            a_vals.append(a[s]["mae"][horizon])
+            b_vals.append(b[s]["mae"][horizon])
+    return a_vals, b_vals
+
+
+def _line(subject: str, horizon: str | None, n, effect: dict, margin: float, note: str = "") -> dict:
+    """One row of a claim: the effect in the claim's favour (percent) and its verdict."""
+    return {"subject": subject, "horizon": horizon, "n": n, "effect": effect.get("mean"),
+            "lo": effect.get("lo"), "hi": effect.get("hi"),
+            "verdict": verdict(effect.get("lo"), effect.get("hi"), margin), "note": note}
+
+
+def _flip(d: dict) -> dict:
+    """A relative change (percent; negative = lower MAE) as an improvement (positive = lower MAE)."""
+    if d.get("rel") is None:
+        return {"mean": None, "lo": None, "hi": None}
+    return {"mean": -d["rel"], "lo": None if d["rel_hi"] is None else -d["rel_hi"],
+            "hi": None if d["rel_lo"] is None else -d["rel_lo"]}
+
+
+def _rel(d: dict) -> dict:
+    return {"mean": d.get("rel"), "lo": d.get("rel_lo"), "hi": d.get("rel_hi")}
+
+
+def _missing(number: int, title: str, what: str) -> dict:
+    return {"number": number, "title": title, "verdict": INCONCLUSIVE, "lines": [],
+            "summary": f"not measured in this run ({what})"}
+
+
+def claim_outlier(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
+    """Claim 1: the outlier loss improves MAE after the first horizon by about 3 %."""
+    title = (f"the outlier loss improves accuracy after frame {horizons[0]} by about "
+             f"{PAPER_OUTLIER_GAIN_PCT:g} %")
+    base, loss, primary = claims["base"], claims["outlier"], claims["attention"]
+    margin = PAPER_OUTLIER_GAIN_PCT * ABOUT_SHARE
+    later = list(horizons[1:])
+    # every variant of the attention model (the paper's and its repairs), then all variants pooled
+    attention = [v for v in dict.fromkeys(k[0] for k in grouped)
+                 if _model_of(grouped, v) == _model_of(grouped, primary)]
+    lines, headline = [], []
+    for variant in attention + [None]:
+        for h in later:
+            a, b = _pairs(grouped, variant, loss, base, h)
+            if not a:
+                continue
+            effect = _flip(paired_difference(a, b))
+            subject = variant or _pooled(len({k[0] for k in grouped if k[1] == loss}))
+            line = _line(subject, h, len(a), effect, margin)
+            lines.append(line)
+            if variant == primary:
+                headline.append(line)
+    if not headline:
+        return _missing(1, title, f"no {primary} runs with both {loss} and {base}")
+    result = combine(l["verdict"] for l in headline)
+    last = headline[-1]
+    size = _size_note(last, PAPER_OUTLIER_GAIN_PCT)
+    pooled = [l for l in lines if l["subject"].startswith("pooled")]
+    pooled_verdict = combine(l["verdict"] for l in pooled) if pooled else None
+    summary = (f"{primary}, {loss} against {base}: improvement at frame {last['horizon']} "
+               f"{_pct(last['effect'])} (95 % CI {_ci(last)}, {_count(last['n'], 'seed pair')}); {size}"
+               + _per_horizon(headline) + (f"; pooled over variants: {pooled_verdict}" if pooled_verdict else ""))
+    return {"number": 1, "title": title, "verdict": result, "lines": lines, "summary": summary,
+            "rule": f"per horizon after frame {horizons[0]}: HOLDS if the 95 % CI of the improvement is above 0; "
+                    f"DOES NOT HOLD if it is below {margin:g} % (half the paper's {PAPER_OUTLIER_GAIN_PCT:g} %); "
+                    f"the claim holds if it holds at every horizon and fails if it fails at one"}
+
+
+def _model_of(grouped: dict, variant: str) -> str | None:
+    for (v, _, _), members in grouped.items():
+        if v == variant:
+            return members[0]["config"]["cell"]["model"]
+    return None
+
+
+def claim_deviation(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
+    """Claim 2: the deviation loss makes MAE worse (pooled over models, every horizon)."""
+    title = "the deviation loss makes results worse"
+    base, loss = claims["base"], claims["deviation"]
+    lines, headline = [], []
+    variants = list(dict.fromkeys(k[0] for k in grouped if k[1] == loss))
+    for variant in variants + [None]:
+        for h in horizons:
+            a, b = _pairs(grouped, variant, loss, base, h)
+            if not a:
+                continue
+            effect = _rel(paired_difference(a, b))  # worse = positive = the claim's direction
+            line = _line(variant or _pooled(len(variants)), h, len(a), effect, NEGLIGIBLE_PCT)
+            lines.append(line)
+            if variant is None:
+                headline.append(line)
+    if not headline:
+        return _missing(2, title, f"no runs with both {loss} and {base}")
+    last = headline[-1]
+    worse = sum(1 for l in lines if l["subject"] != last["subject"] and l["horizon"] == last["horizon"]
+                and l["verdict"] == HOLDS)
+    summary = (f"pooled over variants, MAE@{last['horizon']} changes by {_pct(last['effect'])} "
+               f"(95 % CI {_ci(last)}, {_count(last['n'], 'seed pair')}); significantly worse in {worse} of "
+               f"{len(variants)} variants at frame {last['horizon']}" + _per_horizon(headline))
+    return {"number": 2, "title": title, "verdict": combine(l["verdict"] for l in headline), "lines": lines,
+            "summary": summary,
+            "rule": f"pooled over variants at every horizon: HOLDS if the 95 % CI of the MAE increase is above 0; "
+                    f"DOES NOT HOLD if it is below {NEGLIGIBLE_PCT:g} %"}
+
+
+def claim_attention(grouped: dict, claims: dict, summaries: dict, horizons: Sequence[str]) -> dict:
+    """Claim 3: the spatio-temporal model beats seq2seq by about 20 % (last horizon, base loss)."""
+    title = f"the spatio-temporal model beats seq2seq by about {PAPER_ATTENTION_GAIN_PCT:g} %"
+    base, h = claims["base"], horizons[-1]
+    margin = PAPER_ATTENTION_GAIN_PCT * ABOUT_SHARE
+    reference = [k for k in grouped if k[0] == claims["seq2seq"] and k[1] == base]
+    if not reference or not any(k[0] == claims["attention"] and k[1] == base for k in grouped):
+        return _missing(3, title, f"needs {claims['attention']} and {claims['seq2seq']} with {base}")
+    ref = [c["mae"][h] for c in grouped[reference[0]]]
+    candidates = [claims["attention"]]
+    repairs = [k for k in grouped if k[0] in claims.get("repairs", []) and k[1] == base
+               and k[2] == reference[0][2] and summaries[k]["best_val_mae_last"]]
+    best = None
+    if repairs:
+        # chosen on validation MAE, so the test split judges it without having picked it
+        best = min(repairs, key=lambda k: summaries[k]["best_val_mae_last"]["mean"])
+        candidates.append(best[0])
+    lines = []
+    for variant in candidates:
+        key = (variant, base, reference[0][2])
+        if key not in grouped:
+            continue
+        effect = _flip(welch_difference([c["mae"][h] for c in grouped[key]], ref))
+        note = "best repair by validation MAE" if best and variant == best[0] else "paper's architecture"
+        lines.append(_line(variant, h, [len(grouped[key]), len(ref)], effect, margin, note))
+    first = lines[0]
+    summary = (f"{first['subject']} against {claims['seq2seq']} ({base}) at frame {h}: improvement "
+               f"{_pct(first['effect'])} (95 % CI {_ci(first)}); {_size_note(first, PAPER_ATTENTION_GAIN_PCT)}")
+    if len(lines) > 1:
+        summary += (f"; best repair {lines[1]['subject']}: {_pct(lines[1]['effect'])} (95 % CI {_ci(lines[1])}), "
+                    f"{lines[1]['verdict']}")
+    return {"number": 3, "title": title, "verdict": first["verdict"], "lines": lines, "summary": summary,
+            "rule": f"MAE@{h}, Welch interval (different models share no initialisation): HOLDS if the 95 % CI of "
+                    f"the improvement is above 0; DOES NOT HOLD if it is below {margin:g} % (half the paper's "
+                    f"{PAPER_ATTENTION_GAIN_PCT:g} %)"}
+
+
+def claim_optimizer(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
+    """Claim 4: Adam is steadier than Noam for the attention model."""
+    opt = claims["optimizer"]
+    title = f"{opt['steady'].capitalize()} is steadier than {opt['other'].capitalize()} for the attention model"
+    steady_key = (opt["variant"], opt["loss"], opt["steady"])
+    other_key = (opt["variant"], opt["loss"], opt["other"])
+    if steady_key not in grouped or other_key not in grouped:
+        return _missing(4, title, f"needs {opt['variant']} with {opt['loss']} under both {opt['steady']} and "
+                                  f"{opt['other']}")
+    a, b = _by_seed(grouped[other_key]), _by_seed(grouped[steady_key])
+    seeds = sorted(set(a) & set(b))
+    h = horizons[-1]
+    jitter_other = [steadiness([e.get("val_loss") for e in a[s]["history"]]) for s in seeds]
+    jitter_steady = [steadiness([e.get("val_loss") for e in b[s]["history"]]) for s in seeds]
+    lines = []
+    if seeds and all(x is not None for x in jitter_other + jitter_steady):
+        # positive: the other optimizer jitters more, as the paper found
+        effect = _rel(paired_difference(jitter_other, jitter_steady))
+        lines.append(_line("epoch-to-epoch |change| of validation loss", None, len(seeds), effect,
+                           STEADINESS_MARGIN_PCT,
+                           f"{opt['other']} {np.mean(jitter_other):.4g}, {opt['steady']} {np.mean(jitter_steady):.4g}"))
+        result = lines[0]["verdict"]
+    else:
+        result = INCONCLUSIVE
+    mae_other = [a[s]["mae"][h] for s in seeds]
+    mae_steady = [b[s]["mae"][h] for s in seeds]
+    spread = variance_ratio(mae_other, mae_steady)
+    std_o, std_s = mean_std(mae_other)["std"], mean_std(mae_steady)["std"]
+    mae = paired_difference(mae_other, mae_steady)
+    if spread["hi"] is not None and spread["hi"] < 1 and result == HOLDS:
+        result = INCONCLUSIVE  # the seed-to-seed spread says the opposite, significantly
+    summary = (f"{opt['variant']}, {opt['loss']}, {_count(len(seeds), 'seed')}: "
+               + (f"validation-loss jitter {opt['other']} vs {opt['steady']} {_pct(lines[0]['effect'])} "
+                  f"(95 % CI {_ci(lines[0])})" if lines else
+                  "validation-loss jitter needs at least 2 epochs per run")
+               + f"; std over seeds of test MAE@{h}: {opt['other']} {_num(std_o)}, {opt['steady']} {_num(std_s)} "
+                 f"(variance ratio {_num(spread['ratio'])}, 95 % CI {_ci(spread, 'lo', 'hi', pct=False)}); "
+                 f"mean MAE@{h} {opt['other']} - {opt['steady']}: {_num(mae['mean'])} (95 % CI "
+                 f"{_ci(mae, 'lo', 'hi', pct=False)})")
+    return {"number": 4, "title": title, "verdict": result, "lines": lines, "summary": summary,
+            "spread": {"std": {opt["other"]: std_o, opt["steady"]: std_s}, "variance_ratio": spread,
+                       "mae_difference": mae, "jitter": {opt["other"]: jitter_other, opt["steady"]: jitter_steady}},
+            "rule": f"paired over seeds, relative difference of the mean |epoch-to-epoch change| of validation "
+                    f"loss: HOLDS if the 95 % CI is above 0 (and the F interval of the seed-to-seed variance of "
+                    f"test MAE does not say the opposite); DOES NOT HOLD if it is below {STEADINESS_MARGIN_PCT:g} %"}
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'s' if n != 1 else ''}"
+
+
+def _pooled(count: int) -> str:
+    return f"pooled over {_count(count, 'variant')}"
+
+
+def _per_horizon(lines: list[dict]) -> str:
+    """The verdict at each horizon, where they differ (the claim's verdict combines them)."""
+    verdicts = [l["verdict"] for l in lines]
+    if len(set(verdicts)) <= 1:
+        return ""
+    return "; by frame: " + ", ".join(f"{l['horizon']} {l['verdict']}" for l in lines)
+
+
+def _size_note(line: dict, paper_pct: float) -> str:
+    if line["lo"] is None:
+        return f"too few seeds to compare with the paper's {paper_pct:g} %"
+    if line["lo"] <= paper_pct <= line["hi"]:
+        return f"the paper's {paper_pct:g} % is inside the interval"
+    if line["hi"] < 0:
+        return f"significantly the other way: worse, not better (the paper's {paper_pct:g} % is outside the interval)"
+    side = "larger" if line["lo"] > paper_pct else "smaller"
+    return f"{side} than the paper's {paper_pct:g} % (outside the interval)"
+
+
+def aggregate(cells: Sequence[dict], claims: dict) -> dict:
+    """Summaries per (variant, loss, optimizer), paired loss comparisons and claim verdicts."""
+    grouped = groups(cells)
+    if not grouped:
+        return {"horizons": [], "groups": [], "paired": [], "claims": [], "failed": [c["name"] for c in cells]}
+    # numerically: results read back from JSON written with sort_keys have "12" before "6"
+    horizons = sorted(next(iter(grouped.values()))[0]["mae"], key=int)
+    summaries = {k: summarize_group(m, horizons) for k, m in grouped.items()}
+    result = {
+        "horizons": horizons,
+        "groups": list(summaries.values()),
+        "paired": paired_comparisons(grouped, claims["base"], horizons),
+        "claims": [claim_outlier(grouped, claims, horizons), claim_deviation(grouped, claims, horizons),
+                   claim_attention(grouped, claims, summaries, horizons), claim_optimizer(grouped, claims, horizons)],
+        "failed": [c["name"] for c in cells if not _ok(c)],
+    }
+    return result
+
+
+# ----------------------------------------------------------------------------------------------
+# Markdown
+
+def md_table(headers: Sequence[str], rows: Iterable[Sequence]) -> str:
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _num(x, digits: int = MAE_DIGITS) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def _pct(x) -> str:
+    return "–" if x is None else f"{x:+.1f} %"
+
+
+def _ci(d: dict, lo: str = "lo", hi: str = "hi", pct: bool = True) -> str:
+    if d.get(lo) is None:
+        return "n/a"
+    if pct:
+        return f"[{d[lo]:+.1f}, {d[hi]:+.1f}] %"
+    return f"[{d[lo]:.3f}, {d[hi]:.3f}]"
+
+
+def _ms(s: dict, bold: bool = False) -> str:
+    text = _num(s["mean"]) + ("" if s["std"] is None else f" ± {_num(s['std'])}")
+    return f"**{text}**" if bold else text
+
+
+def _label(g: dict) -> list[str]:
+    return [g["variant"], g["loss"], g["optim"]]
+
+
+def render_report(results: dict) -> str:
+    """The Markdown report of `results` (as written to results.json)."""
+    meta, agg = results["meta"], results["aggregate"]
+    horizons = agg["horizons"]
+    out = [f"# Accuracy of models and kinematic losses on {meta['data_name']}", ""]
+    if meta.get("smoke"):
+        out += ["> **Smoke grid**: a tiny budget to check the harness. These numbers are not results.", ""]
+    out += _header(meta, results)
+    if agg["failed"]:
+        out += [f"**Failed cells** (no finite validation loss; left out of every table): "
+                f"{', '.join(agg['failed'])}", ""]
+    if not agg["groups"]:
+        return "\n".join(out) + "\n"
+    out += _claims_section(agg)
+    out += _mae_section(agg, horizons)
+    out += _per_action_section(agg, horizons)
+    out += _plausibility_section(agg, results)
+    out += _paired_section(agg, horizons)
+    out += _checks_section(results)
+    out += _timing_section(results)
+    return "\n".join(out) + "\n"
+
+
+def _header(meta: dict, results: dict) -> list[str]:
+    v = meta["versions"]
+    m = meta["machine"]
+    b = meta["budget"]
+    return [
+        f"- command: `{meta['command']}`",
+        f"- date: {meta['date']}",
+        f"- machine: {m['cpu']}, {m['cores']} cores, torch threads {m['torch_threads']}, device {m['device']}",
+        f"- versions: python {v['python']}, torch {v['torch']}, numpy {v['numpy']}, scipy {v['scipy']}, "
+        f"motionpred {v['motionpred']} (git {v['git']})",
+        f"- data: `{meta['data']}` ({meta['data_name']}), test split {meta['test_windows']} windows; "
+        f"MAE is fairmotion's Euler-angle MAE in radians, cumulative over frames "
+        f"{', '.join(results['aggregate']['horizons'])} at {meta['fps']:g} fps",
+        f"- grid: `{meta['grid_file']}` (sha256 {meta['grid_sha256'][:12]}), {meta['cells']} cells: "
+        f"{meta['grid_description']}",
+        f"- budget: {b['epochs']} epoch(s) per run ({b['base_epochs']} in the grid × scale {b['scale']:g}), "
+        f"training windows every {b['train_stride']} frames ({b['train_windows']} windows per epoch); "
+        f"best.pt (best validation MAE@{results['aggregate']['horizons'][-1]}) is evaluated on the test split",
+        "- losses: " + ", ".join(f"{name} = `{spec}`" for name, spec in meta["losses"].items())
+        + " (weights as in `motionpred train --loss`; the paper's factor f is the weight f², see the README)",
+        f"- wall time: {meta['grid_wall_s'] / 60:.1f} min of training and evaluation over all cells "
+        f"(this invocation: {meta['invocation_wall_s'] / 60:.1f} min, {meta['trained_now']} cell(s) run now)",
+        "",
+    ]
+
+
+def _claims_section(agg: dict) -> list[str]:
+    out = ["## The paper's claims, checked", "",
+           md_table(["#", "claim", "verdict", "evidence"],
+                    [[c["number"], c["title"], f"**{c['verdict']}**", c["summary"]] for c in agg["claims"]]), ""]
+    n_values = sorted({n for c in agg["claims"] for l in c["lines"]
+                       for n in (l["n"] if isinstance(l["n"], list) else [l["n"]])})
+    if n_values:
+        wide = ", ".join(f"n = {n}: t = {stats.t.ppf(0.5 + CONFIDENCE / 2, n - 1):.2f}" for n in n_values if n > 1)
+        out += [f"Intervals are 95 % Student t intervals over seeds; with so few seeds they are wide "
+                f"(half-width = t × std / √n, {wide}). An effect is called significant only when its whole "
+                f"interval excludes zero.", ""]
+    for c in agg["claims"]:
+        if not c["lines"]:
+            continue
+        out += [f"**Claim {c['number']}** ({c['title']}). Rule: {c['rule']}.", "",
+                md_table(["subject", "frame", "n", "effect in the claim's favour", "95 % CI", "verdict", "note"],
+                         [[l["subject"], l["horizon"] or "–", l["n"] if not isinstance(l["n"], list) else
+                           " vs ".join(map(str, l["n"])), _pct(l["effect"]), _ci(l), l["verdict"], l["note"]]
+                          for l in c["lines"]]), ""]
+    return out
+
+
+def _mae_section(agg: dict, horizons: Sequence[str]) -> list[str]:
+    groups_ = agg["groups"]
+    best = {h: min(g["mae"][h]["mean"] for g in groups_) for h in horizons}
+    rows = [_label(g) + [g["n"]] + [_ms(g["mae"][h], g["mae"][h]["mean"] == best[h]) for h in horizons]
+            for g in groups_]
+    return ["## Test MAE (mean ± std over seeds)", "",
+            "As the paper's Tables 1 and 2. Lowest mean per column in bold.", "",
+            md_table(["model", "loss", "optimizer", "n"] + [f"MAE@{h}" for h in horizons], rows), ""]
+
+
+def _per_action_section(agg: dict, horizons: Sequence[str]) -> list[str]:
+    h = horizons[-1]
+    actions = list(agg["groups"][0]["per_action"])
+    rows = [_label(g) + [_num(g["per_action"][a][h]["mean"]) if a in g["per_action"] else "–" for a in actions]
+            for g in agg["groups"]]
+    windows = agg["groups"][0]["action_windows"]
+    return [f"## Test MAE@{h} per action (mean over seeds)", "", "Test windows per action in brackets.", "",
+            md_table(["model", "loss", "optimizer"] + [f"{a} ({windows[a]})" for a in actions], rows), ""]
+
+
+def _plausibility_section(agg: dict, results: dict) -> list[str]:
+    gt = results.get("ground_truth_plausibility")
+    rows = []
+    if gt:
+        rows.append(["ground truth", "", "", f"{gt['velocity']:.4f}", f"{gt['acceleration']:.4f}", f"{gt['jump']:.4f}"])
+    for g in agg["groups"]:
+        p = g["plausibility"]
+        rows.append(_label(g) + [f"{p['velocity']['mean']:.4f}", f"{p['acceleration']['mean']:.4f}",
+                                 f"{p['jump']['mean']:.4f}"])
+    return ["## Kinematic plausibility (test split, mean over seeds)", "",
+            "Share of predicted velocities and accelerations (axis-angle differences, including the step "
+            "from the last observed frame) outside the training split's 1st–99th percentiles, per joint and "
+            "axis; jump: mean angle (rad) between the last observed and the first predicted frame.", "",
+            md_table(["model", "loss", "optimizer", "velocity outside", "acceleration outside", "first-frame jump"],
+                     rows), ""]
+
+
+def _paired_section(agg: dict, horizons: Sequence[str]) -> list[str]:
+    rows = []
+    for p in agg["paired"]:
+        cells = []
+        for h in horizons:
+            d = p["horizons"][h]
+            cells.append(f"{d['mean']:+.3f} {_ci(d, pct=False)} ({_pct(d['rel'])})")
+        rows.append([p["variant"], f"{p['loss']} − {p['base']}", p["optim"], p["n"]] + cells)
+    if not rows:
+        return []
+    return ["## Paired comparison of each loss against " + agg["paired"][0]["base"], "",
+            "Same model, optimizer and seeds; mean difference of test MAE (negative: the loss helps), "
+            "its 95 % t interval, and the mean relative change.", "",
+            md_table(["model", "loss", "optimizer", "n"] + [f"Δ MAE@{h}" for h in horizons], rows), ""]
+
+
+def _checks_section(results: dict) -> list[str]:
+    out = ["## Checks", ""]
+    det = results["checks"].get("determinism")
+    if det:
+        state = "passed" if det["passed"] else "FAILED"
+        out.append(f"- determinism: {state}. `{det['cell']}` trained again in `{det['folder']}` with the same seed; "
+                   f"largest difference of its test MAE (overall and per action) from the stored run: "
+                   f"{det['max_abs_diff']:.3g} (tolerance {det['tolerance']:g}).")
+    zv = results["checks"].get("zero_velocity")
+    if zv:
+        state = "passed" if zv["passed"] else "FAILED"
+        out.append(f"- zero-velocity: {state}. `{zv['command']}` gives MAE "
+                   f"{', '.join(_num(zv['cli_mae'][h]) for h in sorted(zv['cli_mae'], key=int))}; "
+                   f"largest difference from the "
+                   f"zero_velocity row: {zv['max_abs_diff']:.3g}.")
+    return out + [""]
+
+
+def _timing_section(results: dict) -> list[str]:
+    variants = {v["name"]: v for v in results["variants"]}
+    by_run: dict[tuple[str, str], list[dict]] = {}
+    for cell in results["cells"].values():
+        c = cell["config"]["cell"]
+        by_run.setdefault((c["variant"], c["optim"]["name"]), []).append(cell)
+    rows = []
+    for (name, _), members in by_run.items():
+        c = members[0]["config"]["cell"]
+        trained = c["seed"] is not None
+        rows.append([name, c["model"], ", ".join(f"{k}={val}" for k, val in c["params"].items()) or "defaults",
+                     c["batch_size"] if trained else "–", _optim_text(c["optim"]) if trained else "–",
+                     c["epochs"] if trained else "–", len(members),
+                     f"{np.mean([m['wall_s'] for m in members]):.1f}", _cpu([m.get("cpu_s") for m in members]),
+                     f"{sum(m['wall_s'] for m in members):.0f}"])
+    rows.sort(key=lambda r: list(variants).index(r[0]) if r[0] in variants else len(variants))
+    cell_rows = [[name, c["epochs"], c.get("stopped", "–"), f"{c['wall_s']:.1f}", _cpu([c.get("cpu_s")])]
+                 for name, c in results["cells"].items()]
+    return ["## Grid and time per cell", "",
+            "Wall seconds include the test evaluation; CPU seconds are this process's, summed over its threads.", "",
+            md_table(["variant", "model", "params", "batch", "optimizer", "epochs", "cells", "mean wall s per cell",
+                      "mean CPU s per cell", "total wall s"], rows),
+            "", "<details><summary>every cell</summary>", "",
+            md_table(["cell", "epochs", "stopped", "wall s", "CPU s"], cell_rows), "", "</details>", ""]
+
+
+def _cpu(values: list) -> str:
+    values = [v for v in values if v is not None]
+    return f"{np.mean(values):.1f}" if values else "–"
+
+
+def _optim_text(optim: dict | None) -> str:
+    if not optim:
+        return "–"
+    return " ".join([str(optim.get("name", "?"))] + [f"{k}={v}" for k, v in optim.items() if k != "name"])

@@ -1,0 +1,273 @@
+"""The accuracy harness (benchmarks/accuracy.py, motionpred.experiments): statistics against scipy,
+claim verdicts on hand-made numbers, and a tiny grid end to end (resumable, deterministic)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from motionpred import experiment_report as er
+from motionpred.errors import MotionpredError
+from motionpred.experiments import load_grid
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICK_GRID = ROOT / "benchmarks" / "grids" / "quick.json"
+CPU_GRID = ROOT / "benchmarks" / "grids" / "cpu90.json"
+HORIZONS = ("6", "12", "18", "24")
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("accuracy", ROOT / "benchmarks" / "accuracy.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# ----------------------------------------------------------------------------------------------
+# statistics against scipy
+
+A = [10.2, 11.0, 9.7, 10.5, 10.9]
+B = [10.6, 11.1, 10.3, 10.8, 11.6]
+
+
+def test_paired_difference_equals_scipy():
+    d = er.paired_difference(A, B)
+    ci = stats.ttest_rel(A, B).confidence_interval(0.95)
+    assert d["n"] == 5
+    assert d["mean"] == pytest.approx(np.mean(np.subtract(A, B)))
+    assert (d["lo"], d["hi"]) == (pytest.approx(ci.low), pytest.approx(ci.high))
+    rel = 100 * (np.asarray(A) - B) / np.asarray(B)
+    ci_rel = stats.ttest_1samp(rel, 0.0).confidence_interval(0.95)
+    assert d["rel"] == pytest.approx(rel.mean())
+    assert (d["rel_lo"], d["rel_hi"]) == (pytest.approx(ci_rel.low), pytest.approx(ci_rel.high))
+
+
+def test_welch_and_variance_ratio_equal_scipy():
+    w = er.welch_difference(A, B[:3])
+    ci = stats.ttest_ind(A, B[:3], equal_var=False).confidence_interval(0.95)
+    assert w["mean"] == pytest.approx(np.mean(A) - np.mean(B[:3]))
+    assert (w["lo"], w["hi"]) == (pytest.approx(ci.low), pytest.approx(ci.high))
+    v = er.variance_ratio(A, B)
+    ratio = np.var(A, ddof=1) / np.var(B, ddof=1)
+    assert v["ratio"] == pytest.approx(ratio)
+    assert v["lo"] == pytest.approx(ratio / stats.f.ppf(0.975, 4, 4))
+    assert v["hi"] == pytest.approx(ratio / stats.f.ppf(0.025, 4, 4))
+
+
+def test_single_values_have_no_interval():
+    assert er.paired_difference([1.0], [2.0])["lo"] is None
+    assert er.mean_std([3.0]) == {"n": 1, "mean": 3.0, "std": None}
+    assert er.steadiness([0.5]) is None
+    assert er.steadiness([1.0, 0.5, 0.75]) == pytest.approx(0.375)
+
+
+def test_verdict_rules():
+    assert er.verdict(0.5, 4.0, margin=1.5) == er.HOLDS
+    assert er.verdict(-2.0, 1.0, margin=1.5) == er.DOES_NOT_HOLD  # even the best case is under the margin
+    assert er.verdict(-6.0, -2.0, margin=1.5) == er.DOES_NOT_HOLD  # significantly the other way
+    assert er.verdict(-2.0, 5.0, margin=1.5) == er.INCONCLUSIVE
+    assert er.verdict(None, None, margin=1.5) == er.INCONCLUSIVE
+    assert er.combine([er.HOLDS, er.HOLDS]) == er.HOLDS
+    assert er.combine([er.HOLDS, er.INCONCLUSIVE]) == er.INCONCLUSIVE
+    assert er.combine([er.HOLDS, er.DOES_NOT_HOLD, er.INCONCLUSIVE]) == er.DOES_NOT_HOLD
+
+
+# ----------------------------------------------------------------------------------------------
+# claim verdicts on hand-made cells
+
+CLAIMS = {"base": "mse", "outlier": "outlier", "deviation": "deviation", "attention": "att", "seq2seq": "s2s",
+          "repairs": [], "optimizer": {"variant": "att", "loss": "mse", "steady": "adam", "other": "noam"}}
+
+
+def cell(variant: str, loss: str, seed: int, mae24: float, optim: str = "adam", model: str | None = None,
+         val_losses=(1.0, 0.9, 0.85)) -> dict:
+    mae = {h: mae24 * int(h) / 24 for h in HORIZONS}
+    return {"name": f"{variant}__{loss}__{optim}__s{seed}",
+            "config": {"cell": {"variant": variant, "model": model or variant, "loss": loss, "loss_spec": loss,
+                                "optim": {"name": optim}, "seed": seed}},
+            "mae": mae, "per_action": {"walk": {"mae": mae, "windows": 3}},
+            "plausibility": {"prediction": {"velocity": 0.1, "acceleration": 0.1, "jump": 0.01}},
+            "wall_s": 1.0, "epochs": len(val_losses), "best_val_mae": mae,
+            "history": [{"epoch": i + 1, "val_loss": v} for i, v in enumerate(val_losses)]}
+
+
+def claim(cells: list[dict], number: int) -> dict:
+    return er.aggregate(cells, CLAIMS)["claims"][number - 1]
+
+
+def test_claim_outlier_holds_fails_or_is_inconclusive():
+    base = [20.0, 21.0, 19.5, 20.5, 20.2]
+    better = [cell("att", "mse", s, m) for s, m in enumerate(base)] + \
+             [cell("att", "outlier", s, m * f) for s, (m, f) in enumerate(zip(base, [0.95, 0.98, 0.96, 0.975, 0.965]))]
+    c = claim(better, 1)
+    assert c["verdict"] == er.HOLDS
+    assert "inside the interval" in c["summary"]  # 3.4 % [1.9, 4.9] %: the paper's 3 % is in it
+    worse = better[:5] + [cell("att", "outlier", s, m * 1.05 + 0.01 * s) for s, m in enumerate(base)]
+    assert claim(worse, 1)["verdict"] == er.DOES_NOT_HOLD
+    noisy = better[:5] + [cell("att", "outlier", s, m * f) for s, (m, f) in
+                          enumerate(zip(base, [0.9, 1.08, 0.95, 1.1, 0.92]))]
+    assert claim(noisy, 1)["verdict"] == er.INCONCLUSIVE
+
+
+def test_claim_deviation_pooled_over_models():
+    cells = []
+    for variant in ("att", "s2s"):
+        for s in range(3):
+            cells += [cell(variant, "mse", s, 20 + s), cell(variant, "deviation", s, (20 + s) * 1.3 + 0.1 * s)]
+    assert claim(cells, 2)["verdict"] == er.HOLDS
+    same = [c for c in cells if c["config"]["cell"]["loss"] == "mse"]
+    same += [cell(c["config"]["cell"]["variant"], "deviation", c["config"]["cell"]["seed"],
+                  c["mae"]["24"] * (1 + 0.002 * (c["config"]["cell"]["seed"] - 1))) for c in same]
+    assert claim(same, 2)["verdict"] == er.DOES_NOT_HOLD  # -0.2 .. +0.2 %: no effect
+
+
+def test_claim_attention_against_seq2seq():
+    cells = [cell("s2s", "mse", s, m) for s, m in enumerate([30.0, 31.0, 29.5])]
+    cells += [cell("att", "mse", s, m) for s, m in enumerate([24.0, 24.5, 23.8])]
+    c = claim(cells, 3)
+    assert c["verdict"] == er.HOLDS and "inside the interval" in c["summary"]
+    cells_worse = cells[:3] + [cell("att", "mse", s, m) for s, m in enumerate([40.0, 41.0, 39.0])]
+    assert claim(cells_worse, 3)["verdict"] == er.DOES_NOT_HOLD
+    assert claim(cells[:3], 3)["verdict"] == er.INCONCLUSIVE  # no attention runs: not measured
+
+
+def test_claim_optimizer_steadiness():
+    steady = [(1.0, 0.9, 0.85), (1.0, 0.92, 0.86), (1.0, 0.91, 0.84)]
+    jumpy = [(1.0, 0.6, 1.1), (1.0, 0.5, 0.95), (1.0, 0.7, 1.2)]
+    cells = [cell("att", "mse", s, 20.0 + s, "adam", val_losses=v) for s, v in enumerate(steady)]
+    cells += [cell("att", "mse", s, 20.5 + s, "noam", val_losses=v) for s, v in enumerate(jumpy)]
+    assert claim(cells, 4)["verdict"] == er.HOLDS
+    swapped = [cell("att", "mse", s, 20.0 + s, "adam", val_losses=v) for s, v in enumerate(jumpy)]
+    swapped += [cell("att", "mse", s, 20.5 + s, "noam", val_losses=v) for s, v in enumerate(steady)]
+    assert claim(swapped, 4)["verdict"] == er.DOES_NOT_HOLD
+    one_epoch = [cell("att", "mse", s, 20.0, o, val_losses=(1.0,)) for s in range(3) for o in ("adam", "noam")]
+    assert claim(one_epoch, 4)["verdict"] == er.INCONCLUSIVE
+
+
+# ----------------------------------------------------------------------------------------------
+# grid files
+
+def test_shipped_grids_load():
+    grid = load_grid(CPU_GRID)
+    names = [c.name for c in grid.cells]
+    assert len(names) == len(set(names))
+    models = {c.model for c in grid.cells}
+    assert models == {"zero_velocity", "seq2seq", "rnn", "transformer_encoder", "st_attention", "mlp"}
+    assert {c.loss for c in grid.cells if c.trained} == {"mse", "outlier", "deviation", "outlier_rot"}
+    seeds = {c.seed for c in grid.cells if c.variant == "st_attention" and c.loss in ("mse", "outlier")
+             and c.optim["name"] == "adam"}
+    assert len(seeds) == 5  # the mse/outlier pair of the attention model gets 5 seeds
+    assert {c.optim["name"] for c in grid.cells if c.variant == "st_attention"} == {"adam", "noam"}
+    assert load_grid(CPU_GRID, scale=10).cells[1].epochs == grid.cells[1].epochs * 10
+    load_grid(QUICK_GRID)
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda g: g["variants"][1].update(model="lstm9"), "variants[1].model"),
+    (lambda g: g["variants"][1].update(params={"hidden": 16, "width": 3}), "variants[1].params"),
+    (lambda g: g["losses"].update(outlier="mse+outliers:vel=1"), "losses.outlier"),
+    (lambda g: g["variants"][2].update(losses=["mse", "nope"]), "variants[2].losses[1]"),
+    (lambda g: g["extra_cells"][0]["optim"].update(name="lion"), "extra_cells[0].optim.name"),
+    (lambda g: g["claims"].update(attention="st_missing"), "claims.attention"),
+    (lambda g: g.update(budgets={}), "root"),
+])
+def test_bad_grid_names_file_and_key(tmp_path, tiny_prepared, capsys, edit, key):
+    grid = json.loads(QUICK_GRID.read_text())
+    edit(grid)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(grid))
+    with pytest.raises(MotionpredError, match=re.escape(f"bad.json [{key}]")):
+        load_grid(path)
+    assert load_script().main(["--data", str(tiny_prepared), "--out", str(tmp_path / "o"), "--grid", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and str(path) in err and key in err
+
+
+def test_missing_prepared_folder_is_a_user_error(tmp_path, capsys):
+    assert load_script().main(["--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "o"), "--quick",
+                               "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "not a prepared folder" in err and "Traceback" not in err
+
+
+# ----------------------------------------------------------------------------------------------
+# the tiny grid end to end
+
+@pytest.fixture(scope="module")
+def quick_run(tiny_prepared, tmp_path_factory):
+    out = tmp_path_factory.mktemp("accuracy")
+    published = out / "published.md"
+    script = load_script()
+    argv = ["--data", str(tiny_prepared), "--out", str(out), "--quick", "-q", "--publish", str(published)]
+    assert script.main(argv) == 0
+    return script, argv, out, published
+
+
+def test_quick_grid_writes_results_and_report(quick_run):
+    _, _, out, published = quick_run
+    results = json.loads((out / "results.json").read_text())
+    assert {"meta", "cells", "aggregate", "checks", "variants"} <= set(results)
+    grid = load_grid(QUICK_GRID)
+    assert set(results["cells"]) == {c.name for c in grid.cells}
+    cell = results["cells"]["st_attention__outlier__adam__s1"]
+    assert {"config", "mae", "per_action", "plausibility", "geodesic", "wall_s", "epochs", "history"} <= set(cell)
+    assert cell["history"][0]["val_loss"] is not None
+    assert (out / "runs" / "st_attention__outlier__adam__s1" / "best.pt").exists()
+    meta = results["meta"]
+    assert {"command", "date", "machine", "versions", "budget", "grid_wall_s"} <= set(meta)
+    assert results["checks"]["determinism"]["passed"]
+    assert results["checks"]["determinism"]["max_abs_diff"] <= 1e-6
+    assert results["checks"]["zero_velocity"]["passed"]
+    # the zero-velocity row is the CLI's number
+    assert results["cells"]["zero_velocity"]["mae"] == pytest.approx(results["checks"]["zero_velocity"]["cli_mae"])
+    report = (out / "report.md").read_text()
+    for section in ("## The paper's claims, checked", "## Test MAE (mean ± std over seeds)", "per action",
+                    "## Kinematic plausibility", "## Paired comparison", "## Checks", "determinism: passed",
+                    "zero-velocity: passed", "## Grid and time per cell", "Smoke grid"):
+        assert section in report
+    assert [c["number"] for c in results["aggregate"]["claims"]] == [1, 2, 3, 4]
+    assert all(c["verdict"] in (er.HOLDS, er.DOES_NOT_HOLD, er.INCONCLUSIVE) for c in results["aggregate"]["claims"])
+    assert published.read_text() == report
+
+
+def test_second_invocation_trains_nothing(quick_run):
+    script, argv, out, _ = quick_run
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("*/*/result.json")}
+    assert script.main(argv) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["meta"]["trained_now"] == 0
+    assert {p: p.stat().st_mtime_ns for p in out.glob("*/*/result.json")} == stamps
+
+
+def test_changed_budget_in_the_same_folder_is_an_error(quick_run, capsys):
+    script, argv, out, _ = quick_run
+    assert script.main(argv + ["--scale", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "another configuration" in err and "epochs" in err and "Traceback" not in err
+
+
+def test_interrupted_cell_is_run_again_with_the_same_numbers(quick_run):
+    script, argv, out, _ = quick_run
+    name = "mlp__deviation__adam__s1"
+    before = json.loads((out / "runs" / name / "result.json").read_text())
+    (out / "runs" / name / "result.json").unlink()  # as if killed after training, before the result
+    assert script.main(argv) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["meta"]["trained_now"] == 1
+    assert results["cells"][name]["mae"] == before["mae"]
+
+
+def test_only_reports_the_selected_cells(quick_run):
+    script, argv, out, _ = quick_run
+    assert script.main(argv + ["--only", "st_attention__mse"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["meta"]["trained_now"] == 1  # the determinism check, on a selected cell
+    assert results["checks"]["determinism"]["cell"] in results["cells"]
+    assert set(results["cells"]) == {"zero_velocity", "st_attention__mse__adam__s0", "st_attention__mse__adam__s1",
+                                     "st_attention__mse__noam__s0", "st_attention__mse__noam__s1"}
