@@ -245,7 +245,12 @@ def mpjpe(pred_aa: ArrayLike, tgt_aa: ArrayLike, skeleton: Skeleton,
 
 def _outside_share(values: torch.Tensor, counted: torch.Tensor, lo: torch.Tensor,
                    hi: torch.Tensor) -> float:
-    """Share of the counted values (..., J, 3) outside [lo, hi] (J, 3); nan if none counted."""
+    """Share of the counted values (..., J, 3) outside [lo, hi] (J, 3); nan if none counted.
+
+    Joint axes whose training range is a single value (lo == hi: channels that never move in the
+    training data, 43 of the CMU benchmark's 114 velocity channels) are not counted: there any
+    output that is not exactly that constant would count as outside, whatever the motion."""
+    counted = counted & (hi > lo)
     outside = ((values < lo) | (values > hi)) & counted
     total = int(counted.sum())
     return float(outside.sum()) / total if total else float("nan")
@@ -287,7 +292,8 @@ def plausibility(src_aa: ArrayLike, seq_aa: ArrayLike,
 
     Returns plain floats:
     - "velocity", "acceleration": share of the counted values (over windows, frames, joints and
-      axes) outside [lo, hi]; nan if no value was counted;
+      axes) outside [lo, hi]; nan if no value was counted; joint axes with lo == hi (never moving
+      in the training data) are not counted;
     - "jump": mean over windows and joints of the angle (radians) between the last observed
       frame and the first frame of the continuation;
     - "jump_aa": mean over windows, joints and axes of |aa_first - aa_last_observed| (radians; no

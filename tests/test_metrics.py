@@ -251,6 +251,22 @@ def test_plausibility_masked_values_are_not_counted() -> None:
     assert out["velocity"] == pytest.approx(1 / (t * j * 3 - 1))
 
 
+def test_plausibility_leaves_out_channels_that_never_move_in_training() -> None:
+    """lo == hi (a channel constant in the training data): not counted, even when it moves."""
+    n, s, t, j = 1, 3, 4, 2
+    src = np.zeros((n, s, j, 3))
+    seq = np.zeros((n, t, j, 3))
+    seq[:, :, 0, 0] = np.arange(1, t + 1) * 0.01  # moves where training never moved
+    seq[:, :, 1, 1] = np.arange(1, t + 1) * 1.0  # fast, outside the (non-degenerate) bounds
+    bounds = wide_bounds(j, 0.5, 100.0)
+    for key in ("velocity", "acceleration"):
+        lo, hi = bounds[key]
+        lo[0, 0] = hi[0, 0] = 0.0
+    out = metrics.plausibility(src, seq, bounds, include_jump=True)
+    assert out["velocity"] == pytest.approx(t / (t * (j * 3 - 1)))  # joint 1's t velocities
+    assert out["acceleration"] == 0.0
+
+
 def test_plausibility_jump_is_the_angle_put_in() -> None:
     rng = np.random.default_rng(12)
     n, j = 5, 4
