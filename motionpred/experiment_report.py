@@ -117,13 +117,16 @@ def steadiness(val_losses: Sequence[float]) -> float | None:
 
 
 def verdict(lo: float | None, hi: float | None, margin: float) -> str:
-    """The verdict on an effect oriented in the claim's favour (percent), from its interval."""
+    """The verdict on an effect oriented in the claim's favour (percent), from its interval.
+
+    An interval wholly below `margin` does not hold, even when it is above 0: an effect that is
+    surely smaller than half the claimed size (or negligible) does not bear the claim out."""
     if lo is None or hi is None:
         return INCONCLUSIVE
-    if lo > 0:
-        return HOLDS
     if hi < margin:
         return DOES_NOT_HOLD
+    if lo > 0:
+        return HOLDS
     return INCONCLUSIVE
 
 
@@ -281,8 +284,9 @@ def claim_outlier(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
                f"{_pct(last['effect'])} (95 % CI {_ci(last)}, {_count(last['n'], 'seed pair')}); {size}"
                + _per_horizon(headline) + (f"; pooled over variants: {pooled_verdict}" if pooled_verdict else ""))
     return {"number": 1, "title": title, "verdict": result, "lines": lines, "summary": summary,
-            "rule": f"per horizon after frame {horizons[0]}: HOLDS if the 95 % CI of the improvement is above 0; "
-                    f"DOES NOT HOLD if it is below {margin:g} % (half the paper's {PAPER_OUTLIER_GAIN_PCT:g} %); "
+            "rule": f"per horizon after frame {horizons[0]}: DOES NOT HOLD if the whole 95 % CI of the improvement "
+                    f"is below {margin:g} % (half the paper's {PAPER_OUTLIER_GAIN_PCT:g} %), else HOLDS if it is "
+                    f"above 0; "
                     f"the claim holds if it holds at every horizon and fails if it fails at one"}
 
 
@@ -319,8 +323,8 @@ def claim_deviation(grouped: dict, claims: dict, horizons: Sequence[str]) -> dic
                f"{len(variants)} variants at frame {last['horizon']}" + _per_horizon(headline))
     return {"number": 2, "title": title, "verdict": combine(l["verdict"] for l in headline), "lines": lines,
             "summary": summary,
-            "rule": f"pooled over variants at every horizon: HOLDS if the 95 % CI of the MAE increase is above 0; "
-                    f"DOES NOT HOLD if it is below {NEGLIGIBLE_PCT:g} %"}
+            "rule": f"pooled over variants at every horizon: DOES NOT HOLD if the whole 95 % CI of the MAE "
+                    f"increase is below {NEGLIGIBLE_PCT:g} %, else HOLDS if it is above 0"}
 
 
 def claim_attention(grouped: dict, claims: dict, summaries: dict, horizons: Sequence[str]) -> dict:
@@ -355,9 +359,9 @@ def claim_attention(grouped: dict, claims: dict, summaries: dict, horizons: Sequ
         summary += (f"; best repair {lines[1]['subject']}: {_pct(lines[1]['effect'])} (95 % CI {_ci(lines[1])}), "
                     f"{lines[1]['verdict']}")
     return {"number": 3, "title": title, "verdict": first["verdict"], "lines": lines, "summary": summary,
-            "rule": f"MAE@{h}, Welch interval (different models share no initialisation): HOLDS if the 95 % CI of "
-                    f"the improvement is above 0; DOES NOT HOLD if it is below {margin:g} % (half the paper's "
-                    f"{PAPER_ATTENTION_GAIN_PCT:g} %)"}
+            "rule": f"MAE@{h}, Welch interval (different models share no initialisation): DOES NOT HOLD if the "
+                    f"whole 95 % CI of the improvement is below {margin:g} % (half the paper's "
+                    f"{PAPER_ATTENTION_GAIN_PCT:g} %), else HOLDS if it is above 0"}
 
 
 def claim_optimizer(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
@@ -403,8 +407,9 @@ def claim_optimizer(grouped: dict, claims: dict, horizons: Sequence[str]) -> dic
             "spread": {"std": {opt["other"]: std_o, opt["steady"]: std_s}, "variance_ratio": spread,
                        "mae_difference": mae, "jitter": {opt["other"]: jitter_other, opt["steady"]: jitter_steady}},
             "rule": f"paired over seeds, relative difference of the mean |epoch-to-epoch change| of validation "
-                    f"loss: HOLDS if the 95 % CI is above 0 (and the F interval of the seed-to-seed variance of "
-                    f"test MAE does not say the opposite); DOES NOT HOLD if it is below {STEADINESS_MARGIN_PCT:g} %"}
+                    f"loss: DOES NOT HOLD if the whole 95 % CI is below {STEADINESS_MARGIN_PCT:g} %, else HOLDS if "
+                    f"it is above 0 (and the F interval of the seed-to-seed variance of test MAE does not say the "
+                    f"opposite)"}
 
 
 def _count(n: int, noun: str) -> str:

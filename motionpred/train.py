@@ -20,6 +20,7 @@ import torch
 from tqdm.auto import tqdm
 
 from motionpred import models, representations
+from motionpred._io import atomic_write_text
 from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import Config
 from motionpred.dataset import PreparedData, WindowDataset
@@ -131,6 +132,17 @@ class _Events:
             self.writer.close()
 
 
+def _trim_metrics(path: Path, last_epoch: int) -> None:
+    """Drop the metrics.jsonl lines of epochs after `last_epoch`, the checkpoint's: a run killed
+    between writing an epoch's line and saving its last.pt repeats that epoch when resumed."""
+    if not path.exists():
+        return
+    lines = path.read_text(encoding="utf-8").splitlines()
+    kept = [line for line in lines if line.strip() and json.loads(line).get("epoch", 0) <= last_epoch]
+    if len(kept) != len(lines):
+        atomic_write_text(path, "".join(line + "\n" for line in kept))
+
+
 def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
     """Train as configured; returns when the epochs, the time budget or the patience are spent."""
     run = Path(run)
@@ -188,6 +200,8 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
         log.info("resuming %s at epoch %d", run, state["epoch"] + 1)
 
     run.mkdir(parents=True, exist_ok=True)
+    if ckpt is not None:
+        _trim_metrics(run / "metrics.jsonl", state["epoch"])
     (run / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1, sort_keys=True) + "\n")
     events = _Events(run / "tb", t.tensorboard)
     num_batches = math.ceil(len(train_set) / t.batch_size)

@@ -70,6 +70,7 @@ def test_single_values_have_no_interval():
 def test_verdict_rules():
     assert er.verdict(0.5, 4.0, margin=1.5) == er.HOLDS
     assert er.verdict(-2.0, 1.0, margin=1.5) == er.DOES_NOT_HOLD  # even the best case is under the margin
+    assert er.verdict(0.05, 0.2, margin=1.5) == er.DOES_NOT_HOLD  # real but far smaller than claimed
     assert er.verdict(-6.0, -2.0, margin=1.5) == er.DOES_NOT_HOLD  # significantly the other way
     assert er.verdict(-2.0, 5.0, margin=1.5) == er.INCONCLUSIVE
     assert er.verdict(None, None, margin=1.5) == er.INCONCLUSIVE

@@ -80,6 +80,17 @@ def test_resume_continues_where_it_stopped(tiny_prepared, tmp_path):
         train(config(tiny_prepared), tmp_path / "full", progress=False)
 
 
+def test_resume_after_a_kill_between_metrics_and_checkpoint_repeats_no_epoch(tiny_prepared, tmp_path):
+    run = tmp_path / "run"
+    train(config(tiny_prepared, "mlp", epochs=1), run, progress=False)
+    # as if killed after writing epoch 2's line but before saving its last.pt
+    line = json.dumps({**records(run)[0], "epoch": 2})
+    with open(run / "metrics.jsonl", "a", encoding="utf-8") as f:
+        f.write(line + "\n")
+    train(config(tiny_prepared, "mlp", epochs=2), run, resume=True, progress=False)
+    assert [r["epoch"] for r in records(run)] == [1, 2]
+
+
 @pytest.mark.parametrize("optimizer", ["adam", "adamw", "sgd", "noam"])
 def test_optimizers(tiny_prepared, tmp_path, optimizer):
     cfg = config(tiny_prepared, epochs=1)
