@@ -41,8 +41,9 @@ What is measured (results on stdout as Markdown tables, progress on stderr, all 
    forward's work: an estimate, not a count). st_attention also with ``attention_dropout=None``
    (the paper's code: dropout on the attention probabilities too, which keeps the attention off
    PyTorch's fused CPU kernel) and with ``dropout=0.0`` (no dropout anywhere).
-4. latency of one window, batch 1, through `Predictor.predict` (eval mode, no_grad, float32) on
-   a (1, 120, 38, 3) input: median and 90th percentile over >= 50 calls after warm-up.
+4. latency of one window, batch 1, through `Predictor.predict` (eval mode, no_grad) on a
+   (1, 120, 38, 3) input, in float32, under bf16 autocast, and with the weights cast to bf16 once
+   (`Predictor.inference_copy`): median and 90th percentile over >= 50 calls after warm-up.
 
 Steps: warm-up 2, then at least 5 timed steps and at least 10 s (at most 200). fairmotion's steps
 take seconds each: warm-up 1, then 3 to 10 timed steps, until 60 s; at ratio 0.5 (model already
@@ -480,17 +481,25 @@ def section_latency(data: PreparedData, windows: Windows, budgets: Budgets,
         if selected is not None and name not in selected:
             continue
         predictor = make_predictor(data, name, {})
-        for bf16 in (False, True):
-            for _ in range(LATENCY_WARMUP):
-                predictor.predict(src, autocast_bf16=bf16)
+        has_weights = any(True for _ in predictor.model.parameters())
+        modes = [("float32", predictor, False), ("bfloat16", predictor, True)]
+        if has_weights:  # Predictor.inference_copy: weights cast to bf16 once, no autocast
+            modes.append(("bfloat16 weights", predictor.inference_copy(torch.bfloat16), False))
+        for dtype, runner, bf16 in modes:
+            try:
+                for _ in range(LATENCY_WARMUP):
+                    runner.predict(src, autocast_bf16=bf16)
+            except RuntimeError as err:  # a kernel without a bf16 CPU implementation
+                progress(f"  {name} {dtype}: not available ({str(err).splitlines()[0]})")
+                continue
             times = []
             start = time.perf_counter()
             while len(times) < budgets.latency_calls or time.perf_counter() - start < budgets.latency_min_s:
                 t0 = time.perf_counter()
-                predictor.predict(src, autocast_bf16=bf16)
+                runner.predict(src, autocast_bf16=bf16)
                 times.append(time.perf_counter() - t0)
             ms = np.asarray(times) * 1e3
-            rows.append({"model": name, "dtype": "bfloat16" if bf16 else "float32", "calls": len(times),
+            rows.append({"model": name, "dtype": dtype, "calls": len(times),
                          "median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90))})
             progress(f"  {name} {rows[-1]['dtype']}: median {rows[-1]['median_ms']:.2f} ms over {len(times)} calls")
     return rows
@@ -524,6 +533,9 @@ def targets(seq2seq: dict | None, training: list[dict] | None, latency: list[dic
             st_latency("float32"), lambda v: v <= TARGET_ST_LATENCY_MS, "ms"),
         row("st_attention latency, one window (median), bf16 autocast", f"<= {TARGET_ST_LATENCY_MS:g} ms",
             st_latency("bfloat16"), lambda v: v <= TARGET_ST_LATENCY_MS, "ms"),
+        row("st_attention latency, one window (median), bf16 weights (Predictor.inference_copy)",
+            f"<= {TARGET_ST_LATENCY_MS:g} ms", st_latency("bfloat16 weights"),
+            lambda v: v <= TARGET_ST_LATENCY_MS, "ms"),
     ]
 
 

@@ -3,6 +3,7 @@ continuation of a user's own mocap file."""
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -55,9 +56,23 @@ class Predictor:
         kwargs = {}
         if getattr(self.model, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
             kwargs = {"tgt": self.encode(tgt_aa), "teacher_forcing_ratio": teacher_forcing_ratio}
+        weights = next(self.model.parameters(), None)
+        if weights is not None and weights.dtype != x.dtype:  # a model cast by `inference_copy`
+            x = x.to(weights.dtype)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=autocast_bf16):
             y = self.model(x, **kwargs)
         return self.decode(y.float())
+
+    def inference_copy(self, dtype: torch.dtype = torch.bfloat16) -> "Predictor":
+        """A copy for prediction only, with the model's weights cast to `dtype` once.
+
+        Unlike bf16 autocast, which casts the float32 weights again on every call, this keeps
+        bf16 weights and activations throughout (normalisation stays float32): on the 2-core
+        development CPU, st_attention at batch 1 took 2.7 ms this way against 3.1 ms under
+        autocast and 4.0 ms in float32 (docs/benchmarks.md), at ~3 significant digits of
+        precision in the model's activations. Not for training."""
+        model = copy.deepcopy(self.model).to(dtype).eval()
+        return replace(self, model=model)
 
     @torch.inference_mode()
     def predict(self, src_aa: torch.Tensor, autocast_bf16: bool = False) -> torch.Tensor:

@@ -59,6 +59,21 @@ def test_train_writes_metrics_and_loadable_checkpoints(tiny_prepared, tmp_path):
     assert out.shape == (3, 8, 38, 3) and torch.isfinite(out).all()
 
 
+@pytest.mark.parametrize("model", ["st_attention", "mlp"])
+def test_inference_copy_in_bf16_predicts_close_to_float32(tiny_prepared, tmp_path, model):
+    train(config(tiny_prepared, model, epochs=1), tmp_path / model, progress=False)
+    predictor = Predictor.from_checkpoint(tmp_path / model / "best.pt")
+    fast = predictor.inference_copy(torch.bfloat16)
+    assert next(fast.model.parameters()).dtype == torch.bfloat16
+    assert next(predictor.model.parameters()).dtype == torch.float32  # the original is untouched
+    src = torch.randn(4, 20, 38, 3) * 0.3
+    expected, got = predictor.predict(src), fast.predict(src)
+    assert got.dtype == torch.float32 and got.shape == expected.shape == (4, 8, 38, 3)
+    scale = expected.abs().max()
+    assert (got - expected).abs().max() <= 0.02 * scale + 1e-3, (got - expected).abs().max()
+    assert not torch.equal(got, expected)  # it did run in bf16
+
+
 def test_same_seed_same_numbers(tiny_prepared, tmp_path):
     for name in ("a", "b"):
         train(config(tiny_prepared, "st_attention", epochs=1), tmp_path / name, progress=False)
