@@ -268,7 +268,10 @@ def test_only_reports_the_selected_cells(quick_run):
     script, argv, out, _ = quick_run
     assert script.main(argv + ["--only", "st_attention__mse"]) == 0
     results = json.loads((out / "results.json").read_text())
-    assert results["meta"]["trained_now"] == 1  # the determinism check, on a selected cell
+    # the determinism check is on a selected cell: trained again now, or kept from an earlier
+    # invocation when the cheapest cell (chosen by measured time) was already a selected one
+    assert results["meta"]["trained_now"] <= 1
     assert results["checks"]["determinism"]["cell"] in results["cells"]
+    assert results["checks"]["determinism"]["passed"]
     assert set(results["cells"]) == {"zero_velocity", "st_attention__mse__adam__s0", "st_attention__mse__adam__s1",
                                      "st_attention__mse__noam__s0", "st_attention__mse__noam__s1"}
