@@ -12,8 +12,10 @@ batch-first), so its state dict is interchangeable with one, and it computes the
   0.100006), and the inputs are scaled by 1 / (1 - that rounded p), so the expectation is
   exact. The mask is kept as bool. It uses torch's default generator, so seeds reproduce runs.
   On other devices it is F.dropout.
-- attention runs through F.scaled_dot_product_attention (the fused kernel on CPU) in float32,
-  also under bf16 autocast: on this CPU its float32 backward is faster than its bf16 one. With
+- attention runs through F.scaled_dot_product_attention (the fused kernel on CPU) in the input's
+  dtype, and in float32 under bf16 autocast, where on this CPU its float32 backward is faster
+  than its bf16 one; except that small score matrices (up to UNFUSED_BF16_MAX_SCORES per head)
+  run unfused in bf16 under autocast, which measured faster still. With
   dropout on the attention probabilities during training (the paper's nn.TransformerEncoderLayer
   default) it is computed unfused: softmax(q k^T / sqrt(d)), then dropout, then times v.
 - `forward(x, keep=...)` computes the layer's output only at the positions in `keep`: each output
