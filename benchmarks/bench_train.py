@@ -82,7 +82,9 @@ from motionpred.config import Config
 from motionpred.dataset import PreparedData, WindowDataset, prepare
 from motionpred.errors import MotionpredError
 from motionpred.losses import MotionLoss, parse_loss
+from motionpred.machine import cpu_model
 from motionpred.predict import Predictor
+from motionpred.tables import markdown_table
 from motionpred.train import make_optimizer
 
 MATMUL_SIZE = 2048  # n of the n x n @ n x n matmul that sets the machine's rate
@@ -152,16 +154,6 @@ def progress(message: str) -> None:
 
 # ------------------------------------------------------------------------------------------------
 # the machine
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
 
 def cpu_flags() -> list[str]:
     """The bf16-related CPU flags (they decide whether bf16 matmuls are fast)."""
@@ -542,12 +534,6 @@ def targets(seq2seq: dict | None, training: list[dict] | None, latency: list[dic
 # ------------------------------------------------------------------------------------------------
 # Markdown
 
-def table(headers: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def report(result: dict) -> str:
     m, d = result["machine"], result["data"]
     out = [f"# Training benchmark{' (--quick: not representative)' if result['settings']['quick'] else ''}",
@@ -562,7 +548,7 @@ def report(result: dict) -> str:
         mm = result["matmul"]
         out += [f"## Matmul rate ({MATMUL_SIZE}x{MATMUL_SIZE} @ {MATMUL_SIZE}x{MATMUL_SIZE}, "
                 f"best of {result['settings']['matmul_repeats']})", "",
-                table(["dtype", "TFLOP/s"], [[k, f"{mm[f'{k}_tflops']:.3f}"] for k in ("float32", "bfloat16")]),
+                markdown_table(["dtype", "TFLOP/s"], [[k, f"{mm[f'{k}_tflops']:.3f}"] for k in ("float32", "bfloat16")]),
                 ""]
     if "seq2seq" in result:
         s = result["seq2seq"]
@@ -571,7 +557,7 @@ def report(result: dict) -> str:
                  f"{r['seconds']:.1f}", f"{r['windows_per_s']:.1f}"]
                 for r in s["fairmotion"] + s["motionpred"]]
         out += [f"## seq2seq training (hidden {s['hidden']}, batch {s['batch']})", "",
-                table(["implementation", "teacher forcing", "dtype", "anomaly detection", "optimizer",
+                markdown_table(["implementation", "teacher forcing", "dtype", "anomaly detection", "optimizer",
                        "timed steps", "seconds", "windows/s"], rows), "",
                 f"fairmotion signature fix: {s['fairmotion_fix']}", ""]
         for ratio, value in s["speedup"].items():
@@ -583,7 +569,7 @@ def report(result: dict) -> str:
                  "-" if r["share_of_matmul"] is None else f"{100 * r['share_of_matmul']:.1f}%"]
                 for r in result["training"]]
         out += ["## Training throughput (default configs; teacher-forcing models at ratio 0)", "",
-                table(["model", "dtype", "batch", "timed steps", "windows/s",
+                markdown_table(["model", "dtype", "batch", "timed steps", "windows/s",
                        "train GFLOP/window (3x forward)", "TFLOP/s", "of matmul rate"], rows), "",
                 "Training FLOPs are 3x the counted forward FLOPs (backward ~ 2x forward), an estimate; "
                 "elementwise work is not counted. The share compares with the matmul rate of the same dtype.",
@@ -592,11 +578,11 @@ def report(result: dict) -> str:
         rows = [[r["model"], r["dtype"], str(r["calls"]), f"{r['median_ms']:.2f}", f"{r['p90_ms']:.2f}"]
                 for r in result["latency"]]
         out += ["## Prediction latency (one window, batch 1, eval, no_grad)", "",
-                table(["model", "dtype", "calls", "median ms", "p90 ms"], rows), ""]
+                markdown_table(["model", "dtype", "calls", "median ms", "p90 ms"], rows), ""]
     rows = [[t["target"], t["wanted"], "-" if t["measured"] is None
              else f"{t['measured']:.2f}{t['unit'] if t['unit'] == 'x' else ' ' + t['unit']}",
              {True: "yes", False: "no", None: "n/a"}[t["met"]]] for t in result["targets"]]
-    out += ["## Targets", "", table(["target", "wanted", "measured", "met"], rows)]
+    out += ["## Targets", "", markdown_table(["target", "wanted", "measured", "met"], rows)]
     return "\n".join(out)
 
 

@@ -25,6 +25,8 @@ from typing import Iterable, Sequence
 import numpy as np
 from scipy import stats
 
+from motionpred.tables import markdown_table
+
 CONFIDENCE = 0.95
 HOLDS, DOES_NOT_HOLD, INCONCLUSIVE = "HOLDS", "DOES NOT HOLD", "INCONCLUSIVE"
 # The paper's sizes: "approximately a 3% improvement after frame 6" (outlier loss) and "a 20%
@@ -461,12 +463,6 @@ def aggregate(cells: Sequence[dict], claims: dict) -> dict:
 # ----------------------------------------------------------------------------------------------
 # Markdown
 
-def md_table(headers: Sequence[str], rows: Iterable[Sequence]) -> str:
-    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
 def _num(x, digits: int = MAE_DIGITS) -> str:
     return "–" if x is None else f"{x:.{digits}f}"
 
@@ -543,7 +539,7 @@ def _header(meta: dict, results: dict) -> list[str]:
 
 def _claims_section(agg: dict) -> list[str]:
     out = ["## The paper's claims, checked", "",
-           md_table(["#", "claim", "verdict", "evidence"],
+           markdown_table(["#", "claim", "verdict", "evidence"],
                     [[c["number"], c["title"], f"**{c['verdict']}**", c["summary"]] for c in agg["claims"]]), ""]
     n_values = sorted({n for c in agg["claims"] for l in c["lines"]
                        for n in (l["n"] if isinstance(l["n"], list) else [l["n"]])})
@@ -556,7 +552,7 @@ def _claims_section(agg: dict) -> list[str]:
         if not c["lines"]:
             continue
         out += [f"**Claim {c['number']}** ({c['title']}). Rule: {c['rule']}.", "",
-                md_table(["subject", "frame", "n", "effect in the claim's favour", "95 % CI", "verdict", "note"],
+                markdown_table(["subject", "frame", "n", "effect in the claim's favour", "95 % CI", "verdict", "note"],
                          [[l["subject"], l["horizon"] or "–", l["n"] if not isinstance(l["n"], list) else
                            " vs ".join(map(str, l["n"])), _pct(l["effect"]), _ci(l), l["verdict"], l["note"]]
                           for l in c["lines"]]), ""]
@@ -570,7 +566,7 @@ def _mae_section(agg: dict, horizons: Sequence[str]) -> list[str]:
             for g in groups_]
     return ["## Test MAE (mean ± std over seeds)", "",
             "As the paper's Tables 1 and 2. Lowest mean per column in bold.", "",
-            md_table(["model", "loss", "optimizer", "n"] + [f"MAE@{h}" for h in horizons], rows), ""]
+            markdown_table(["model", "loss", "optimizer", "n"] + [f"MAE@{h}" for h in horizons], rows), ""]
 
 
 def _per_action_section(agg: dict, horizons: Sequence[str]) -> list[str]:
@@ -580,7 +576,7 @@ def _per_action_section(agg: dict, horizons: Sequence[str]) -> list[str]:
             for g in agg["groups"]]
     windows = agg["groups"][0]["action_windows"]
     return [f"## Test MAE@{h} per action (mean over seeds)", "", "Test windows per action in brackets.", "",
-            md_table(["model", "loss", "optimizer"] + [f"{a} ({windows[a]})" for a in actions], rows), ""]
+            markdown_table(["model", "loss", "optimizer"] + [f"{a} ({windows[a]})" for a in actions], rows), ""]
 
 
 def _plausibility_section(agg: dict, results: dict) -> list[str]:
@@ -596,7 +592,7 @@ def _plausibility_section(agg: dict, results: dict) -> list[str]:
             "Share of predicted velocities and accelerations (axis-angle differences, including the step "
             "from the last observed frame) outside the training split's 1st–99th percentiles, per joint and "
             "axis; jump: mean angle (rad) between the last observed and the first predicted frame.", "",
-            md_table(["model", "loss", "optimizer", "velocity outside", "acceleration outside", "first-frame jump"],
+            markdown_table(["model", "loss", "optimizer", "velocity outside", "acceleration outside", "first-frame jump"],
                      rows), ""]
 
 
@@ -613,7 +609,7 @@ def _paired_section(agg: dict, horizons: Sequence[str]) -> list[str]:
     return ["## Paired comparison of each loss against " + agg["paired"][0]["base"], "",
             "Same model, optimizer and seeds; mean difference of test MAE (negative: the loss helps), "
             "its 95 % t interval, and the mean relative change.", "",
-            md_table(["model", "loss", "optimizer", "n"] + [f"Δ MAE@{h}" for h in horizons], rows), ""]
+            markdown_table(["model", "loss", "optimizer", "n"] + [f"Δ MAE@{h}" for h in horizons], rows), ""]
 
 
 def _checks_section(results: dict) -> list[str]:
@@ -654,10 +650,10 @@ def _timing_section(results: dict) -> list[str]:
                  for name, c in results["cells"].items()]
     return ["## Grid and time per cell", "",
             "Wall seconds include the test evaluation; CPU seconds are this process's, summed over its threads.", "",
-            md_table(["variant", "model", "params", "batch", "optimizer", "epochs", "cells", "mean wall s per cell",
+            markdown_table(["variant", "model", "params", "batch", "optimizer", "epochs", "cells", "mean wall s per cell",
                       "mean CPU s per cell", "total wall s"], rows),
             "", "<details><summary>every cell</summary>", "",
-            md_table(["cell", "epochs", "stopped", "wall s", "CPU s"], cell_rows), "", "</details>", ""]
+            markdown_table(["cell", "epochs", "stopped", "wall s", "CPU s"], cell_rows), "", "</details>", ""]
 
 
 def _cpu(values: list) -> str:

@@ -56,6 +56,7 @@ from motionpred.config import Config, OptimConfig
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionFileError, MotionpredError
 from motionpred.evaluate import evaluate, zero_velocity_predictor
+from motionpred.machine import cpu_model
 from motionpred.predict import Predictor
 from motionpred.train import OPTIMIZERS, choose_device, train
 
@@ -534,16 +535,6 @@ def _git_commit() -> str:
     return commit + (" with uncommitted changes in motionpred/" if dirty else "")
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def machine_info(device: str) -> dict:
     import scipy
 
@@ -551,7 +542,7 @@ def machine_info(device: str) -> dict:
     dev = device
     if device == "cuda":
         dev = f"cuda ({torch.cuda.get_device_name(0)})"
-    return {"machine": {"cpu": _cpu_name(), "platform": platform.platform(), "cores": cores,
+    return {"machine": {"cpu": cpu_model(), "platform": platform.platform(), "cores": cores,
                         "torch_threads": torch.get_num_threads(), "device": dev},
             "versions": {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
                          "scipy": scipy.__version__, "motionpred": motionpred.__version__, "git": _git_commit()}}

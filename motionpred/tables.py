@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Iterable, Sequence
 
 
 def format_table(rows: list[dict], columns: Sequence[str], headers: Sequence[str] | None = None) -> str:
@@ -17,6 +17,13 @@ def format_table(rows: list[dict], columns: Sequence[str], headers: Sequence[str
 
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
     return "\n".join([line(headers), sep] + [line(row) for row in cells])
+
+
+def markdown_table(headers: Sequence[str], rows: Iterable[Sequence]) -> str:
+    """A plain Markdown table of already formatted cells (no alignment padding)."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
 
 
 def _cell(value) -> str:
