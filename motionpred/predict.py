@@ -67,12 +67,13 @@ class Predictor:
         """A copy for prediction only, with the model's weights cast to `dtype` once.
 
         Unlike bf16 autocast, which casts the float32 weights again on every call, this keeps
-        bf16 weights and activations throughout (normalisation stays float32): on the 2-core
-        development CPU, st_attention at batch 1 took 2.7 ms this way against 3.1 ms under
-        autocast and 4.0 ms in float32 (docs/benchmarks.md), at ~3 significant digits of
-        precision in the model's activations. Not for training."""
+        bf16 weights and activations throughout (normalisation stays float32). On the 2-core
+        development CPU, st_attention at batch 1 through `predict` took 4.6 ms this way against
+        6.0 ms under autocast and 8.2 ms in float32, and the demo model's test MAE moved by at
+        most 0.004 (docs/benchmarks.md). Not for training. The copy has its own normaliser, so
+        moving it to another device leaves this predictor where it is."""
         model = copy.deepcopy(self.model).to(dtype).eval()
-        return replace(self, model=model)
+        return replace(self, model=model, normalizer=copy.copy(self.normalizer))
 
     @torch.inference_mode()
     def predict(self, src_aa: torch.Tensor, autocast_bf16: bool = False) -> torch.Tensor:
