@@ -5,6 +5,7 @@ import pytest
 import torch
 from torch import nn
 
+from motionpred.models import layers
 from motionpred.models.layers import EncoderLayer, EncoderStack, dropout, keep_mask
 
 WIDTH, HEADS, FF = 32, 4, 64
@@ -42,6 +43,50 @@ def test_layer_equals_nn_transformer_encoder_layer(train):
     g_ref = torch.autograd.grad(expected.square().sum(), x)[0]
     g_ours = torch.autograd.grad(ours(x).square().sum(), x)[0]
     assert torch.allclose(g_ours, g_ref, atol=1e-10)
+
+
+def test_training_with_dropout_equals_torchs_layer_with_the_same_masks(monkeypatch):
+    """The CPU training path folds each dropout's scale into the linear layer before it and fuses
+    ReLU with the feed-forward's mask: it must equal torch's layer with those masks applied."""
+    p = 0.3
+    reference, _ = twin_layers(torch.float64, p=p)
+    ours = EncoderLayer(WIDTH, HEADS, FF, p, attention_dropout=0.0).to(torch.float64)
+    ours.load_state_dict(reference.state_dict())
+    ours.train()
+    reference.eval()  # its modules, called one by one below without their own dropout
+    masks = []
+
+    def recording_keep_mask(shape, p, device):
+        mask, scale = keep_mask(shape, p, device)
+        masks.append(mask)
+        return mask, scale
+
+    monkeypatch.setattr(layers, "keep_mask", recording_keep_mask)
+    x = torch.randn(3, 10, WIDTH, dtype=torch.float64, requires_grad=True)
+    torch.manual_seed(5)
+    got = ours(x)
+    assert len(masks) == 3 and masks[1].shape == (3, 10, FF)
+    scale = 1.0 / (1.0 - round(p * 65536) / 65536)
+    attended = reference.self_attn(x, x, x, need_weights=False)[0]
+    y = reference.norm1(x + attended * masks[0] * scale)
+    hidden = torch.relu(reference.linear1(y)) * masks[1] * scale
+    expected = reference.norm2(y + reference.linear2(hidden) * masks[2] * scale)
+    assert torch.allclose(got, expected, atol=1e-12), (got - expected).abs().max()
+    weights = torch.randn_like(got)
+    g_ours = torch.autograd.grad((got * weights).sum(), [x, *ours.parameters()])
+    g_ref = torch.autograd.grad((expected * weights).sum(), [x, *reference.parameters()])
+    for a, b in zip(g_ours, g_ref):
+        assert torch.allclose(a, b, atol=1e-10), (a - b).abs().max()
+
+
+def test_relu_mask_keeps_nan_and_passes_gradient_only_where_kept_and_positive():
+    z = torch.tensor([-1.0, 0.0, 2.0, 3.0, float("nan"), float("nan")], requires_grad=True)
+    mask = torch.tensor([True, True, True, False, True, False])
+    y = layers._ReluMasked.apply(z, mask)
+    assert torch.equal(y[:4], torch.tensor([0.0, 0.0, 2.0, 0.0]))
+    assert y[4].isnan() and y[5] == 0  # as torch.relu: NaN passes unless dropped
+    (grad,) = torch.autograd.grad(y[:4].sum(), z)
+    assert torch.equal(grad[:4], torch.tensor([0.0, 0.0, 1.0, 0.0]))
 
 
 def test_eval_with_dropout_configured_is_deterministic_and_equals_torch():

@@ -10,8 +10,12 @@ batch-first), so its state dict is interchangeable with one, and it computes the
 - `dropout` draws one 64-bit random number per four elements and compares 16-bit slices of it
   with a threshold, so the drop probability is p rounded to a multiple of 1/65536 (0.1 ->
   0.100006), and the inputs are scaled by 1 / (1 - that rounded p), so the expectation is
-  exact. The mask is kept as bool. It uses torch's default generator, so seeds reproduce runs.
-  On other devices it is F.dropout.
+  exact. The mask is kept as bool and applied with `where` (one pass; multiplying by it converts
+  it first). It uses torch's default generator, so seeds reproduce runs. On other devices it is
+  F.dropout. In the encoder layer every dropout follows a linear layer, so its scale is folded
+  into that layer's weight and bias (through the ReLU: relu(s z) = s relu(z) for s > 0), and the
+  feed-forward's ReLU and mask are one pass; in float32 training this measured ~11 % more
+  windows/s for st_attention at the paper's size, in bf16 no change beyond the noise.
 - attention runs through F.scaled_dot_product_attention (the fused kernel on CPU) in the input's
   dtype, and in float32 under bf16 autocast, where on this CPU its float32 backward is faster
   than its bf16 one; except that small score matrices (up to UNFUSED_BF16_MAX_SCORES per head)
@@ -42,19 +46,46 @@ LAYER_NORM_EPS = 1e-5  # nn.TransformerEncoderLayer's default
 UNFUSED_BF16_MAX_SCORES = 128 * 128
 
 
-class _MaskedScale(torch.autograd.Function):
-    """y = x * mask * scale; the backward reuses the bool mask."""
+class _Masked(torch.autograd.Function):
+    """y = where(mask, x, 0) * scale; the backward applies the same to the gradient.
+
+    `where` with a bool mask is one pass; multiplying by the mask converts it to x's dtype first
+    (a 128 x 256 x 512 bf16 tensor, alone on 2 cores: 21-25 ms against 35 ms for x * mask)."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, mask: torch.Tensor, scale: float) -> torch.Tensor:
         ctx.save_for_backward(mask)
         ctx.scale = scale
-        return x.mul(mask).mul_(scale)
+        y = torch.where(mask, x, 0)
+        return y if scale == 1.0 else y.mul_(scale)
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         (mask,) = ctx.saved_tensors
-        return grad.mul(mask).mul_(ctx.scale), None, None
+        g = torch.where(mask, grad, 0)
+        return (g if ctx.scale == 1.0 else g.mul_(ctx.scale)), None, None
+
+
+class _ReluMasked(torch.autograd.Function):
+    """y = where(mask, relu(z), 0): ReLU and a dropout mask (without its scale) in one pass.
+
+    As torch.relu, NaN passes through and the gradient is zero where z <= 0."""
+
+    @staticmethod
+    def forward(ctx, z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        passed = z.le(0).logical_not_().logical_and_(mask)
+        ctx.save_for_backward(passed)
+        return torch.where(passed, z, 0)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (passed,) = ctx.saved_tensors
+        return torch.where(passed, grad, 0), None
+
+
+def dropout_scale(p: float) -> float:
+    """1 / (1 - p rounded to a multiple of 1/65536): the scale of the kept elements."""
+    return MASK_LEVELS / (MASK_LEVELS - round(p * MASK_LEVELS))
 
 
 def keep_mask(shape: torch.Size, p: float, device: torch.device) -> tuple[torch.Tensor, float]:
@@ -67,7 +98,7 @@ def keep_mask(shape: torch.Size, p: float, device: torch.device) -> tuple[torch.
     # a uniform int16 u in [-32768, 32767] is below the threshold with probability drop/65536
     threshold = drop_levels - MASK_LEVELS // 2
     mask = bits.view(torch.int16)[:count] >= threshold
-    return mask.view(shape), MASK_LEVELS / (MASK_LEVELS - drop_levels)
+    return mask.view(shape), dropout_scale(p)
 
 
 def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
@@ -77,7 +108,7 @@ def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     if x.device.type != "cpu":
         return F.dropout(x, p, True)
     mask, scale = keep_mask(x.shape, p, x.device)
-    return _MaskedScale.apply(x, mask, scale)
+    return _Masked.apply(x, mask, scale)
 
 
 class SelfAttention(nn.Module):
@@ -99,8 +130,10 @@ class SelfAttention(nn.Module):
         batch, length, width = x.shape
         return x.view(batch, length, self.heads, width // self.heads).transpose(1, 2)  # (B, h, L, d)
 
-    def forward(self, x: torch.Tensor, keep: slice | None = None) -> torch.Tensor:
-        """x (B, L, W) -> (B, L', W): attention of the positions in `keep` (all: L' = L) over all."""
+    def forward(self, x: torch.Tensor, keep: slice | None = None,
+                out_scale: float = 1.0) -> torch.Tensor:
+        """x (B, L, W) -> (B, L', W): attention of the positions in `keep` (all: L' = L) over all,
+        times `out_scale` (folded into the output projection's weight and bias)."""
         width = x.shape[-1]
         weight, bias = self.in_proj_weight, self.in_proj_bias
         if keep is None:
@@ -125,7 +158,9 @@ class SelfAttention(nn.Module):
             else:
                 attended = F.scaled_dot_product_attention(q, k, v)  # (B, h, L', d)
         attended = attended.transpose(1, 2).flatten(2)  # (B, L', W)
-        return self.out_proj(attended)
+        if out_scale == 1.0:
+            return self.out_proj(attended)
+        return F.linear(attended, self.out_proj.weight * out_scale, self.out_proj.bias * out_scale)
 
 
 class EncoderLayer(nn.Module):
@@ -146,12 +181,25 @@ class EncoderLayer(nn.Module):
 
     def forward(self, x: torch.Tensor, keep: slice | None = None) -> torch.Tensor:
         """x (B, L, W) -> (B, L', W), the outputs at the positions in `keep` (all by default)."""
-        p, training = self.dropout, self.training
         residual = x if keep is None else x[:, keep]  # (B, L', W)
-        attended = self.self_attn(x, keep)
-        y = self.norm1(residual + dropout(attended, p, training))
-        hidden = dropout(torch.relu(self.linear1(y)), p, training)
-        return self.norm2(y + dropout(self.linear2(hidden), p, training))
+        p = self.dropout if self.training else 0.0
+        if p == 0.0 or not x.is_cpu:
+            attended = self.self_attn(x, keep)
+            y = self.norm1(residual + dropout(attended, p, self.training))
+            hidden = dropout(torch.relu(self.linear1(y)), p, self.training)
+            return self.norm2(y + dropout(self.linear2(hidden), p, self.training))
+        # CPU training: the same function with each dropout's scale folded into the linear layer
+        # before it (relu(s z) = s relu(z) for s > 0), so a dropout is one masked pass, and the
+        # feed-forward's ReLU and dropout one pass together
+        device, scale = x.device, dropout_scale(p)
+        attended = self.self_attn(x, keep, out_scale=scale)  # s * attention, (B, L', W)
+        y = self.norm1(residual + _Masked.apply(attended, keep_mask(attended.shape, p, device)[0],
+                                                1.0))
+        z = self.linear1(y)  # (B, L', F)
+        hidden = _ReluMasked.apply(z, keep_mask(z.shape, p, device)[0])  # dropout(relu(z)) / s
+        out = F.linear(hidden, self.linear2.weight * scale ** 2, self.linear2.bias * scale)
+        out = _Masked.apply(out, keep_mask(out.shape, p, device)[0], 1.0)
+        return self.norm2(y + out)
 
 
 class EncoderStack(nn.Module):
