@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from motionpred.models import layers
-from motionpred.models.layers import EncoderLayer, EncoderStack, dropout, keep_mask
+from motionpred.models.layers import EncoderLayer, EncoderStack, dropout, keep_bits, keep_mask
 
 WIDTH, HEADS, FF = 32, 4, 64
 
@@ -56,12 +56,12 @@ def test_training_with_dropout_equals_torchs_layer_with_the_same_masks(monkeypat
     reference.eval()  # its modules, called one by one below without their own dropout
     masks = []
 
-    def recording_keep_mask(shape, p, device):
-        mask, scale = keep_mask(shape, p, device)
-        masks.append(mask)
-        return mask, scale
+    def recording_keep_bits(shape, p, dtype, device):
+        bits, scale = keep_bits(shape, p, dtype, device)
+        masks.append(bits != 0)
+        return bits, scale
 
-    monkeypatch.setattr(layers, "keep_mask", recording_keep_mask)
+    monkeypatch.setattr(layers, "keep_bits", recording_keep_bits)
     x = torch.randn(3, 10, WIDTH, dtype=torch.float64, requires_grad=True)
     torch.manual_seed(5)
     got = ours(x)
@@ -79,14 +79,30 @@ def test_training_with_dropout_equals_torchs_layer_with_the_same_masks(monkeypat
         assert torch.allclose(a, b, atol=1e-10), (a - b).abs().max()
 
 
-def test_relu_mask_keeps_nan_and_passes_gradient_only_where_kept_and_positive():
-    z = torch.tensor([-1.0, 0.0, 2.0, 3.0, float("nan"), float("nan")], requires_grad=True)
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32, torch.bfloat16])
+def test_keep_bits_are_keep_mask_as_all_or_no_bits(dtype):
+    torch.manual_seed(2)
+    mask, scale = keep_mask(torch.Size([50, 70]), 0.25, torch.device("cpu"))
+    torch.manual_seed(2)
+    bits, scale_bits = keep_bits(torch.Size([50, 70]), 0.25, dtype, torch.device("cpu"))
+    assert bits.dtype.itemsize == dtype.itemsize and not bits.dtype.is_floating_point
+    assert torch.equal(bits != 0, mask) and scale_bits == scale  # the same draws
+    assert set(bits.unique().tolist()) == {0, -1}  # -1: every bit set
+    x = torch.randn(50, 70).to(dtype)
+    assert torch.equal(layers._and(x, bits), torch.where(mask, x, 0))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_relu_mask_in_place_keeps_nan_and_passes_gradient_only_where_kept_and_positive(dtype):
+    z = torch.tensor([-1.0, 0.0, 2.0, 3.0, float("nan"), float("nan")], dtype=dtype)
+    leaf = z.clone().requires_grad_()
     mask = torch.tensor([True, True, True, False, True, False])
-    y = layers._ReluMasked.apply(z, mask)
-    assert torch.equal(y[:4], torch.tensor([0.0, 0.0, 2.0, 0.0]))
+    bits = mask.to(layers.INT_OF_WIDTH[dtype.itemsize]).neg()
+    y = layers._ReluMaskedInPlace.apply(leaf * 1, bits)  # on a non-leaf, as on a linear output
+    assert torch.equal(y[:4], torch.tensor([0.0, 0.0, 2.0, 0.0], dtype=dtype))
     assert y[4].isnan() and y[5] == 0  # as torch.relu: NaN passes unless dropped
-    (grad,) = torch.autograd.grad(y[:4].sum(), z)
-    assert torch.equal(grad[:4], torch.tensor([0.0, 0.0, 1.0, 0.0]))
+    (grad,) = torch.autograd.grad(y[:4].sum(), leaf)
+    assert torch.equal(grad[:4], torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=dtype))
 
 
 def test_eval_with_dropout_configured_is_deterministic_and_equals_torch():
@@ -179,3 +195,20 @@ def test_bf16_autocast_is_close_to_float32(length):
             got = ours(x)
     assert got.dtype == torch.float32  # the post-norm output, as torch's layer under autocast
     assert (got - expected).abs().max() < 0.1  # bf16 has 8 bits of mantissa; outputs are O(1)
+
+
+@pytest.mark.parametrize("length", [12, 200])
+def test_bf16_autocast_training_drops_the_same_elements_as_float32(length):
+    """keep_bits builds a bf16 mask over its random slices and a float32 one separately; with the
+    same seed both must drop the same elements, so the two precisions differ by rounding only."""
+    _, ours = twin_layers(p=0.3)
+    ours.train()
+    x = torch.randn(2, length, WIDTH)
+    torch.manual_seed(11)
+    expected = ours(x)
+    torch.manual_seed(11)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        got = ours(x)
+    assert (got - expected).abs().max() < 0.1
+    torch.manual_seed(12)
+    assert (ours(x) - expected).abs().max() > 0.5  # another seed drops other elements

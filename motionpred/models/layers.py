@@ -10,12 +10,17 @@ batch-first), so its state dict is interchangeable with one, and it computes the
 - `dropout` draws one 64-bit random number per four elements and compares 16-bit slices of it
   with a threshold, so the drop probability is p rounded to a multiple of 1/65536 (0.1 ->
   0.100006), and the inputs are scaled by 1 / (1 - that rounded p), so the expectation is
-  exact. The mask is kept as bool and applied with `where` (one pass; multiplying by it converts
-  it first). It uses torch's default generator, so seeds reproduce runs. On other devices it is
-  F.dropout. In the encoder layer every dropout follows a linear layer, so its scale is folded
-  into that layer's weight and bias (through the ReLU: relu(s z) = s relu(z) for s > 0), and the
-  feed-forward's ReLU and mask are one pass; in float32 training this measured ~11 % more
-  windows/s for st_attention at the paper's size, in bf16 no change beyond the noise.
+  exact. It uses torch's default generator, so seeds reproduce runs. On other devices it is
+  F.dropout. The mask is applied as a bitwise and with an integer tensor of the input's width
+  (all bits or none; for bf16 written over the random slices themselves): torch's CPU `where`,
+  `masked_fill` and a multiply by a bool mask are element-by-element loops, the bitwise and is
+  vectorised.
+- In the encoder layer every dropout follows a linear layer, so its scale is folded into that
+  layer's weight and bias (through the ReLU: relu(s z) = s relu(z) for s > 0), and the mask is
+  applied in place on the linear layer's output, which no backward reads; the feed-forward's
+  ReLU and mask are one in-place step whose output serves as ReLU's saved result. For
+  st_attention at the paper's size this took bf16 training from ~110 to ~125 windows/s and
+  float32 from ~57 to ~61 (medians of steps interleaved in one process).
 - attention runs through F.scaled_dot_product_attention (the fused kernel on CPU) in the input's
   dtype, and in float32 under bf16 autocast, where on this CPU its float32 backward is faster
   than its bf16 one; except that small score matrices (up to UNFUSED_BF16_MAX_SCORES per head)
@@ -46,41 +51,7 @@ LAYER_NORM_EPS = 1e-5  # nn.TransformerEncoderLayer's default
 UNFUSED_BF16_MAX_SCORES = 128 * 128
 
 
-class _Masked(torch.autograd.Function):
-    """y = where(mask, x, 0) * scale; the backward applies the same to the gradient.
-
-    `where` with a bool mask is one pass; multiplying by the mask converts it to x's dtype first
-    (a 128 x 256 x 512 bf16 tensor, alone on 2 cores: 21-25 ms against 35 ms for x * mask)."""
-
-    @staticmethod
-    def forward(ctx, x: torch.Tensor, mask: torch.Tensor, scale: float) -> torch.Tensor:
-        ctx.save_for_backward(mask)
-        ctx.scale = scale
-        y = torch.where(mask, x, 0)
-        return y if scale == 1.0 else y.mul_(scale)
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor):
-        (mask,) = ctx.saved_tensors
-        g = torch.where(mask, grad, 0)
-        return (g if ctx.scale == 1.0 else g.mul_(ctx.scale)), None, None
-
-
-class _ReluMasked(torch.autograd.Function):
-    """y = where(mask, relu(z), 0): ReLU and a dropout mask (without its scale) in one pass.
-
-    As torch.relu, NaN passes through and the gradient is zero where z <= 0."""
-
-    @staticmethod
-    def forward(ctx, z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        passed = z.le(0).logical_not_().logical_and_(mask)
-        ctx.save_for_backward(passed)
-        return torch.where(passed, z, 0)
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor):
-        (passed,) = ctx.saved_tensors
-        return torch.where(passed, grad, 0), None
+INT_OF_WIDTH = {1: torch.int8, 2: torch.int16, 4: torch.int32, 8: torch.int64}  # bytes -> dtype
 
 
 def dropout_scale(p: float) -> float:
@@ -88,17 +59,93 @@ def dropout_scale(p: float) -> float:
     return MASK_LEVELS / (MASK_LEVELS - round(p * MASK_LEVELS))
 
 
+def _draw(count: int, p: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """`count` 16-bit random slices (an int16 view of 64-bit draws) and the bool keep decision
+    made from each."""
+    drop_levels = round(p * MASK_LEVELS)
+    draws = -(-count // SLICES_PER_DRAW)
+    bits = torch.randint(-(1 << 63), (1 << 63) - 1, (draws,), dtype=torch.int64, device=device)
+    slices = bits.view(torch.int16)[:count]
+    # a uniform int16 u in [-32768, 32767] is below the threshold with probability drop/65536
+    return slices, slices >= drop_levels - MASK_LEVELS // 2
+
+
 def keep_mask(shape: torch.Size, p: float, device: torch.device) -> tuple[torch.Tensor, float]:
     """A bool mask of `shape` that is False with probability p rounded to 1/65536, and the
     matching scale 1 / (1 - rounded p)."""
-    drop_levels = round(p * MASK_LEVELS)
-    count = math.prod(shape)
-    draws = -(-count // SLICES_PER_DRAW)
-    bits = torch.randint(-(1 << 63), (1 << 63) - 1, (draws,), dtype=torch.int64, device=device)
-    # a uniform int16 u in [-32768, 32767] is below the threshold with probability drop/65536
-    threshold = drop_levels - MASK_LEVELS // 2
-    mask = bits.view(torch.int16)[:count] >= threshold
-    return mask.view(shape), dropout_scale(p)
+    _, keep = _draw(math.prod(shape), p, device)
+    return keep.view(shape), dropout_scale(p)
+
+
+def keep_bits(shape: torch.Size, p: float, dtype: torch.dtype,
+              device: torch.device) -> tuple[torch.Tensor, float]:
+    """keep_mask as integers of dtype's width: all bits set where kept, none where dropped, so
+    that applying it is a bitwise and (vectorised, and in place where the input is owned; torch's
+    CPU `where` and `masked_fill` are element-by-element loops). The same random draws as
+    keep_mask: the same seed keeps the same elements."""
+    slices, keep = _draw(math.prod(shape), p, device)
+    if dtype.itemsize == 2:  # written over the random slices, which are no longer needed
+        bits = slices.copy_(keep).neg_()
+    else:
+        bits = keep.to(INT_OF_WIDTH[dtype.itemsize]).neg_()
+    return bits.view(shape), dropout_scale(p)
+
+
+def _and(x: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
+    """x with the bits of `bits` only (zero where bits is 0), as a new tensor of x's dtype."""
+    return (x.view(bits.dtype) & bits).view(x.dtype)
+
+
+class _Masked(torch.autograd.Function):
+    """y = (x & bits) * scale, out of place; the backward applies the same to the gradient."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, bits: torch.Tensor, scale: float) -> torch.Tensor:
+        ctx.save_for_backward(bits)
+        ctx.scale = scale
+        y = _and(x, bits)
+        return y if scale == 1.0 else y.mul_(scale)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (bits,) = ctx.saved_tensors
+        g = _and(grad, bits)
+        return (g if ctx.scale == 1.0 else g.mul_(ctx.scale)), None, None
+
+
+class _MaskedInPlace(torch.autograd.Function):
+    """x &= bits, in place, for a tensor that no backward reads (a linear layer's output)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
+        ctx.mark_dirty(x)
+        ctx.save_for_backward(bits)
+        x.view(bits.dtype).bitwise_and_(bits)
+        return x
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (bits,) = ctx.saved_tensors
+        return _and(grad, bits), None
+
+
+class _ReluMaskedInPlace(torch.autograd.Function):
+    """z = relu(z) & bits, in place (ReLU and a dropout mask without its scale).
+
+    The output is saved for the backward, as ReLU's own: it is positive exactly where z was
+    positive and kept. As torch.relu, NaN passes (where kept)."""
+
+    @staticmethod
+    def forward(ctx, z: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
+        ctx.mark_dirty(z)
+        z.relu_().view(bits.dtype).bitwise_and_(bits)
+        ctx.save_for_backward(z)
+        return z
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (out,) = ctx.saved_tensors
+        return torch.ops.aten.threshold_backward(grad, out, 0), None
 
 
 def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
@@ -107,8 +154,8 @@ def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
         return x
     if x.device.type != "cpu":
         return F.dropout(x, p, True)
-    mask, scale = keep_mask(x.shape, p, x.device)
-    return _Masked.apply(x, mask, scale)
+    bits, scale = keep_bits(x.shape, p, x.dtype, x.device)
+    return _Masked.apply(x, bits, scale)
 
 
 class SelfAttention(nn.Module):
@@ -191,15 +238,19 @@ class EncoderLayer(nn.Module):
         # CPU training: the same function with each dropout's scale folded into the linear layer
         # before it (relu(s z) = s relu(z) for s > 0), so a dropout is one masked pass, and the
         # feed-forward's ReLU and dropout one pass together
-        device, scale = x.device, dropout_scale(p)
+        scale = dropout_scale(p)
         attended = self.self_attn(x, keep, out_scale=scale)  # s * attention, (B, L', W)
-        y = self.norm1(residual + _Masked.apply(attended, keep_mask(attended.shape, p, device)[0],
-                                                1.0))
+        attended = _MaskedInPlace.apply(attended, self._bits(attended, p))
+        y = self.norm1(residual + attended)
         z = self.linear1(y)  # (B, L', F)
-        hidden = _ReluMasked.apply(z, keep_mask(z.shape, p, device)[0])  # dropout(relu(z)) / s
+        hidden = _ReluMaskedInPlace.apply(z, self._bits(z, p))  # dropout(relu(z)) / s
         out = F.linear(hidden, self.linear2.weight * scale ** 2, self.linear2.bias * scale)
-        out = _Masked.apply(out, keep_mask(out.shape, p, device)[0], 1.0)
+        out = _MaskedInPlace.apply(out, self._bits(out, p))
         return self.norm2(y + out)
+
+    @staticmethod
+    def _bits(x: torch.Tensor, p: float) -> torch.Tensor:
+        return keep_bits(x.shape, p, x.dtype, x.device)[0]
 
 
 class EncoderStack(nn.Module):
