@@ -10,7 +10,8 @@ batch-first), so its state dict is interchangeable with one, and it computes the
 - `dropout` draws one 64-bit random number per four elements and compares 16-bit slices of it
   with a threshold, so the drop probability is p rounded to a multiple of 1/65536 (0.1 ->
   0.100006), and the inputs are scaled by 1 / (1 - that rounded p), so the expectation is
-  exact. It uses torch's default generator, so seeds reproduce runs. On other devices it is
+  exact. The random words come from numpy's SFC64 generator seeded by torch's default
+  generator (`random_words`), so torch.manual_seed reproduces runs. On other devices it is
   F.dropout. The mask is applied as a bitwise and with an integer tensor of the input's width
   (all bits or none; for bf16 written over the random slices themselves): torch's CPU `where`,
   `masked_fill` and a multiply by a bool mask are element-by-element loops, the bitwise and is
@@ -18,9 +19,7 @@ batch-first), so its state dict is interchangeable with one, and it computes the
 - In the encoder layer every dropout follows a linear layer, so its scale is folded into that
   layer's weight and bias (through the ReLU: relu(s z) = s relu(z) for s > 0), and the mask is
   applied in place on the linear layer's output, which no backward reads; the feed-forward's
-  ReLU and mask are one in-place step whose output serves as ReLU's saved result. For
-  st_attention at the paper's size this took bf16 training from ~110 to ~125 windows/s and
-  float32 from ~57 to ~61 (medians of steps interleaved in one process).
+  ReLU and mask are one in-place step whose output serves as ReLU's saved result.
 - attention runs through F.scaled_dot_product_attention (the fused kernel on CPU) in the input's
   dtype, and in float32 under bf16 autocast, where on this CPU its float32 backward is faster
   than its bf16 one; except that small score matrices (up to UNFUSED_BF16_MAX_SCORES per head)
@@ -36,6 +35,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -59,13 +59,25 @@ def dropout_scale(p: float) -> float:
     return MASK_LEVELS / (MASK_LEVELS - round(p * MASK_LEVELS))
 
 
+def random_words(count: int, device: torch.device) -> torch.Tensor:
+    """`count` uniformly random 64-bit words, int64 (count,).
+
+    On CPU they come from numpy's SFC64 generator, seeded by two draws of torch's default
+    generator, so torch.manual_seed still reproduces them: torch.randint over the whole int64
+    range reduces every draw to the range and runs ~3-4x slower (4.2 M words: 28-47 ms against
+    ~12 ms on this machine's 2 cores), which was a tenth of a bf16 st_attention training step."""
+    if device.type != "cpu":
+        return torch.randint(-(1 << 63), (1 << 63) - 1, (count,), dtype=torch.int64, device=device)
+    seed = torch.randint(0, 1 << 62, (2,), dtype=torch.int64).tolist()
+    words = np.random.Generator(np.random.SFC64(seed)).bit_generator.random_raw(count)
+    return torch.from_numpy(words.view(np.int64))
+
+
 def _draw(count: int, p: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """`count` 16-bit random slices (an int16 view of 64-bit draws) and the bool keep decision
     made from each."""
     drop_levels = round(p * MASK_LEVELS)
-    draws = -(-count // SLICES_PER_DRAW)
-    bits = torch.randint(-(1 << 63), (1 << 63) - 1, (draws,), dtype=torch.int64, device=device)
-    slices = bits.view(torch.int16)[:count]
+    slices = random_words(-(-count // SLICES_PER_DRAW), device).view(torch.int16)[:count]
     # a uniform int16 u in [-32768, 32767] is below the threshold with probability drop/65536
     return slices, slices >= drop_levels - MASK_LEVELS // 2
 
