@@ -212,3 +212,39 @@ def test_bf16_autocast_training_drops_the_same_elements_as_float32(length):
     assert (got - expected).abs().max() < 0.1
     torch.manual_seed(12)
     assert (ours(x) - expected).abs().max() > 0.5  # another seed drops other elements
+
+
+@pytest.mark.parametrize("queries", [7, 20])
+def test_chunked_attention_equals_torchs_attention_over_uneven_chunks(monkeypatch, queries):
+    monkeypatch.setattr(layers, "CHUNK_SCORES", 2 * 3 * queries * 20)  # 2 batch elements a chunk
+    torch.manual_seed(0)
+    q = torch.randn(5, 3, queries, 8, dtype=torch.float64, requires_grad=True)
+    k, v = (torch.randn(5, 3, 20, 8, dtype=torch.float64, requires_grad=True) for _ in range(2))
+    got = layers._ChunkedAttention.apply(q * 8 ** -0.5, k, v)
+    expected = torch.nn.functional.scaled_dot_product_attention(q, k, v)
+    assert torch.allclose(got, expected, atol=1e-12)
+    weights = torch.randn_like(got)
+    g_got = torch.autograd.grad((got * weights).sum(), [q, k, v])
+    g_expected = torch.autograd.grad((expected * weights).sum(), [q, k, v])
+    for a, b in zip(g_got, g_expected):
+        assert torch.allclose(a, b, atol=1e-12), (a - b).abs().max()
+    assert torch.autograd.gradcheck(layers._ChunkedAttention.apply, (q * 0.3, k, v))
+
+
+def test_bf16_training_without_attention_dropout_runs_chunked_and_is_close_to_float32(monkeypatch):
+    _, ours = twin_layers(p=0.0)
+    ours.train()
+    calls = []
+    chunked = layers._ChunkedAttention.apply
+    monkeypatch.setattr(layers._ChunkedAttention, "apply",
+                        lambda *args: calls.append(args[0].dtype) or chunked(*args))
+    x = torch.randn(3, 40, WIDTH, requires_grad=True)
+    expected = ours(x)
+    assert calls == []  # float32 training keeps torch's fused kernel
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        got = ours(x)
+    assert calls == [torch.bfloat16]
+    assert (got - expected).abs().max() < 0.1
+    g_expected = torch.autograd.grad(expected.square().sum(), x)[0]
+    g_got = torch.autograd.grad(got.float().square().sum(), x)[0]
+    assert (g_got - g_expected).abs().max() < 0.05 * g_expected.abs().max()

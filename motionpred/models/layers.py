@@ -20,12 +20,16 @@ batch-first), so its state dict is interchangeable with one, and it computes the
   layer's weight and bias (through the ReLU: relu(s z) = s relu(z) for s > 0), and the mask is
   applied in place on the linear layer's output, which no backward reads; the feed-forward's
   ReLU and mask are one in-place step whose output serves as ReLU's saved result.
-- attention runs through F.scaled_dot_product_attention (the fused kernel on CPU) in the input's
-  dtype, and in float32 under bf16 autocast, where on this CPU its float32 backward is faster
-  than its bf16 one; except that small score matrices (up to UNFUSED_BF16_MAX_SCORES per head)
-  run unfused in bf16 under autocast, which measured faster still. With
-  dropout on the attention probabilities during training (the paper's nn.TransformerEncoderLayer
-  default) it is computed unfused: softmax(q k^T / sqrt(d)), then dropout, then times v.
+- attention runs through F.scaled_dot_product_attention (torch's fused kernel) in the input's
+  dtype, except on CPU:
+  - bf16 training (autocast) runs `_ChunkedAttention`: softmax(q k^T) v over chunks of the batch
+    of about CHUNK_SCORES scores each, keeping the probabilities for its backward; on this CPU
+    torch's fused kernel is slow in bf16 and recomputes the scores in its backward.
+  - bf16 prediction with up to UNFUSED_BF16_MAX_SCORES scores per head runs unfused in bf16;
+    larger ones run the fused kernel in float32, which on this CPU beats its bf16 version.
+  - with dropout on the attention probabilities during training (the paper's
+    nn.TransformerEncoderLayer default) it is computed unfused: softmax(q k^T / sqrt(d)), then
+    dropout, then times v.
 - `forward(x, keep=...)` computes the layer's output only at the positions in `keep`: each output
   position depends on its own query and on the keys/values of all positions, so positions that
   are never read need no query, attention output or feed-forward.
@@ -44,11 +48,18 @@ MASK_BITS = 16  # a drop decision compares a 16-bit random slice with a threshol
 MASK_LEVELS = 1 << MASK_BITS
 SLICES_PER_DRAW = 64 // MASK_BITS  # 16-bit slices in one 64-bit random number
 LAYER_NORM_EPS = 1e-5  # nn.TransformerEncoderLayer's default
-# Under bf16 autocast on CPU, attention with at most this many scores per head (L' x L) runs
-# unfused in bf16, larger ones through the fused float32 kernel. Measured fwd+bwd at batch 128,
-# 4 heads (torch 2.13, 2 cores): 120 x 120, d 64: fused f32 66 ms, fused bf16 142 ms, unfused
-# bf16 34 ms; 256 x 256, d 30: fused f32 150-180 ms, fused bf16 220-250, unfused bf16 205-250.
+# Prediction under bf16 autocast on CPU: attention with at most this many scores per head
+# (L' x L) runs unfused in bf16, larger ones through the fused float32 kernel. Measured at batch
+# 128, 4 heads, forward + backward (torch 2.13, 2 cores): 120 x 120, d 64: fused f32 66 ms, fused
+# bf16 142 ms, unfused bf16 34 ms; 256 x 256, d 30: fused f32 150-180 ms, fused bf16 220-250,
+# unfused bf16 205-250.
 UNFUSED_BF16_MAX_SCORES = 128 * 128
+# bf16 training attention on CPU runs over chunks of the batch with about this many scores
+# each. Forward + backward, 512 heads of 256 x 256 scores, head width 30 (st_attention's spatial
+# stack): chunks of 16 heads 57-79 ms, all at once 196-308 ms, torch's fused float32 kernel
+# 167-324 ms; 120 x 120, width 64: 25-28 ms against 55 unfused and 73 fused (2 cores). In
+# float32 the fused kernel stays: there the chunks measured ~7 % slower over a training step.
+CHUNK_SCORES = 1 << 20
 
 
 INT_OF_WIDTH = {1: torch.int8, 2: torch.int16, 4: torch.int32, 8: torch.int64}  # bytes -> dtype
@@ -170,6 +181,42 @@ def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     return _Masked.apply(x, bits, scale)
 
 
+class _ChunkedAttention(torch.autograd.Function):
+    """softmax(qs k^T) v over chunks of the batch, keeping the probabilities for the backward.
+
+    qs (B, h, L', d) is q times the softmax scale, k and v (B, h, L, d) -> (B, h, L', d). Each
+    chunk holds about CHUNK_SCORES scores, so its scores stay in the core caches between the
+    matrix product, the softmax and the second product; the backward reuses the probabilities
+    (torch's fused CPU kernel recomputes them) and runs softmax's own backward kernel on them."""
+
+    @staticmethod
+    def forward(ctx, qs: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        batch, heads, queries, _ = qs.shape
+        chunk = max(1, CHUNK_SCORES // (heads * queries * k.shape[2]))  # batch elements
+        outs, probs = [], []
+        for i in range(0, batch, chunk):
+            scores = torch.matmul(qs[i:i + chunk], k[i:i + chunk].transpose(-2, -1))  # (c, h, L', L)
+            probs.append(torch.softmax(scores, -1))  # in float32 internally for bf16
+            outs.append(torch.matmul(probs[-1], v[i:i + chunk]))  # (c, h, L', d)
+        ctx.save_for_backward(qs, k, v, *probs)
+        ctx.chunk = chunk
+        return torch.cat(outs)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        qs, k, v, *probs = ctx.saved_tensors
+        grads_q, grads_k, grads_v = [], [], []
+        for j, p in enumerate(probs):
+            rows = slice(j * ctx.chunk, (j + 1) * ctx.chunk)
+            g = grad[rows]  # (c, h, L', d)
+            grads_v.append(torch.matmul(p.transpose(-2, -1), g))
+            grad_p = torch.matmul(g, v[rows].transpose(-2, -1))  # (c, h, L', L)
+            grad_s = torch._softmax_backward_data(grad_p, p, -1, p.dtype)
+            grads_q.append(torch.matmul(grad_s, k[rows]))
+            grads_k.append(torch.matmul(grad_s.transpose(-2, -1), qs[rows]))
+        return torch.cat(grads_q), torch.cat(grads_k), torch.cat(grads_v)
+
+
 class SelfAttention(nn.Module):
     """Multi-head self-attention with nn.MultiheadAttention's parameters (packed in_proj)."""
 
@@ -201,17 +248,29 @@ class SelfAttention(nn.Module):
             q = F.linear(x[:, keep], weight[:width], bias[:width])  # (B, L', W)
             k, v = F.linear(x, weight[width:], bias[width:]).split(width, dim=-1)  # 2 x (B, L, W)
         device = x.device.type
-        dtype = x.dtype  # float32 or float64 outside autocast: the fused kernel in that dtype
-        unfused = self.training and self.dropout > 0.0
-        if torch.is_autocast_enabled(device):
-            dtype = torch.float32  # the fused float32 kernel; see the module docstring
-            if (torch.get_autocast_dtype(device) == torch.bfloat16 and q.is_cpu
-                    and q.shape[1] * k.shape[1] <= UNFUSED_BF16_MAX_SCORES):
-                dtype, unfused = torch.bfloat16, True
+        autocast = torch.is_autocast_enabled(device)
+        dtype = torch.get_autocast_dtype(device) if autocast else x.dtype
+        drop = self.training and self.dropout > 0.0
+        if q.is_cpu:
+            if (dtype == torch.bfloat16 and self.training and torch.is_grad_enabled()
+                    and not drop):
+                mode = "chunked"  # see _ChunkedAttention and CHUNK_SCORES
+            elif drop or (dtype == torch.bfloat16
+                          and q.shape[1] * k.shape[1] <= UNFUSED_BF16_MAX_SCORES):
+                mode = "unfused"
+            else:
+                mode = "fused"
+                if autocast:
+                    dtype = torch.float32  # torch's fused CPU kernel is slower in bf16
+        else:
+            mode = "unfused" if drop else "fused"
         q, k, v = (self._split_heads(t.to(dtype)) for t in (q, k, v))  # (B, h, L, d)
+        scale = q.shape[-1] ** -0.5
         with torch.autocast(device, enabled=False):
-            if unfused:
-                scores = torch.matmul(q, k.transpose(-2, -1)) * q.shape[-1] ** -0.5  # (B, h, L', L)
+            if mode == "chunked":
+                attended = _ChunkedAttention.apply(q * scale, k, v)  # (B, h, L', d)
+            elif mode == "unfused":
+                scores = torch.matmul(q, k.transpose(-2, -1)) * scale  # (B, h, L', L)
                 weights = scores.float().softmax(-1).to(dtype)  # softmax in float32
                 attended = torch.matmul(dropout(weights, self.dropout, self.training), v)
             else:
