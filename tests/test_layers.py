@@ -58,7 +58,7 @@ def test_training_with_dropout_equals_torchs_layer_with_the_same_masks(monkeypat
 
     def recording_keep_bits(shape, p, dtype, device):
         bits, scale = keep_bits(shape, p, dtype, device)
-        masks.append(bits != 0)
+        masks.append((bits != 0).view(3, 10, -1))  # the layer masks (B * L, F) outputs
         return bits, scale
 
     monkeypatch.setattr(layers, "keep_bits", recording_keep_bits)

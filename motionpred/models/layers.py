@@ -236,10 +236,11 @@ class SelfAttention(nn.Module):
         batch, length, width = x.shape
         return x.view(batch, length, self.heads, width // self.heads).transpose(1, 2)  # (B, h, L, d)
 
-    def forward(self, x: torch.Tensor, keep: slice | None = None,
-                out_scale: float = 1.0) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, keep: slice | None = None, out_scale: float = 1.0,
+                flat: bool = False) -> torch.Tensor:
         """x (B, L, W) -> (B, L', W): attention of the positions in `keep` (all: L' = L) over all,
-        times `out_scale` (folded into the output projection's weight and bias)."""
+        times `out_scale` (folded into the output projection's weight and bias); with `flat`,
+        (B * L', W), a tensor of its own rather than a view, so it can be changed in place."""
         width = x.shape[-1]
         weight, bias = self.in_proj_weight, self.in_proj_bias
         if keep is None:
@@ -275,7 +276,10 @@ class SelfAttention(nn.Module):
                 attended = torch.matmul(dropout(weights, self.dropout, self.training), v)
             else:
                 attended = F.scaled_dot_product_attention(q, k, v)  # (B, h, L', d)
-        attended = attended.transpose(1, 2).flatten(2)  # (B, L', W)
+        if flat:
+            attended = attended.transpose(1, 2).reshape(-1, width)  # (B * L', W)
+        else:
+            attended = attended.transpose(1, 2).flatten(2)  # (B, L', W)
         if out_scale == 1.0:
             return self.out_proj(attended)
         return F.linear(attended, self.out_proj.weight * out_scale, self.out_proj.bias * out_scale)
@@ -309,15 +313,18 @@ class EncoderLayer(nn.Module):
         # CPU training: the same function with each dropout's scale folded into the linear layer
         # before it (relu(s z) = s relu(z) for s > 0), so a dropout is one masked pass, and the
         # feed-forward's ReLU and dropout one pass together
+        # The masks go in place on the linear layers' 2-D outputs: a 3-D F.linear output is a view
+        # of one, and changing a view in place makes autograd copy its gradient.
         scale = dropout_scale(p)
-        attended = self.self_attn(x, keep, out_scale=scale)  # s * attention, (B, L', W)
+        width = x.shape[-1]
+        attended = self.self_attn(x, keep, out_scale=scale, flat=True)  # s * attention (B*L', W)
         attended = _MaskedInPlace.apply(attended, self._bits(attended, p))
-        y = self.norm1(residual + attended)
-        z = self.linear1(y)  # (B, L', F)
+        y = self.norm1(residual + attended.view(residual.shape))  # (B, L', W)
+        z = self.linear1(y.reshape(-1, width))  # (B*L', F)
         hidden = _ReluMaskedInPlace.apply(z, self._bits(z, p))  # dropout(relu(z)) / s
         out = F.linear(hidden, self.linear2.weight * scale ** 2, self.linear2.bias * scale)
-        out = _MaskedInPlace.apply(out, self._bits(out, p))
-        return self.norm2(y + out)
+        out = _MaskedInPlace.apply(out, self._bits(out, p))  # (B*L', W)
+        return self.norm2(y + out.view(y.shape))
 
     @staticmethod
     def _bits(x: torch.Tensor, p: float) -> torch.Tensor:
