@@ -40,7 +40,9 @@ What is measured (results on stdout as Markdown tables, progress on stderr, all 
    Training FLOPs = 3 x `models.flops_per_window` (forward once, backward about twice the
    forward's work: an estimate, not a count). st_attention also with ``attention_dropout=None``
    (the paper's code: dropout on the attention probabilities too, which keeps the attention off
-   PyTorch's fused CPU kernel) and with ``dropout=0.0`` (no dropout anywhere).
+   PyTorch's fused CPU kernel) and with ``dropout=0.0`` (no dropout anywhere). The
+   configurations are timed in turns, one step of each per turn (`time_in_turns`), so that the
+   machine's drifting speed meets all of them alike.
 4. latency of one window, batch 1, through `Predictor.predict` (eval mode, no_grad) on a
    (1, 120, 38, 3) input, in float32, under bf16 autocast, and with the weights cast to bf16 once
    (`Predictor.inference_copy`): median and 90th percentile over >= 50 calls after warm-up.
@@ -265,6 +267,38 @@ def time_steps(step: Callable[[int], None], budget: StepBudget, batch: int, labe
     return timing
 
 
+def time_in_turns(steps: list[tuple[str, Callable[[int], None], int]],
+                  budget: StepBudget) -> list[Timing]:
+    """Time several (label, step, batch) in turns: each warmed up first, then one step of each per
+    turn, until each has budget.min_steps timed steps and budget.min_seconds of timed time (or
+    budget.max_steps). This machine's speed drifts by up to about 25 % within minutes; in turns
+    every configuration meets the same drift, so the rows compare with each other."""
+    for _, step, _ in steps:
+        for k in range(budget.warmup):
+            step(k)
+    done = [0] * len(steps)
+    seconds = [0.0] * len(steps)
+
+    def finished(i: int) -> bool:
+        return done[i] >= budget.min_steps and (seconds[i] >= budget.min_seconds
+                                                or done[i] >= budget.max_steps)
+
+    while not all(finished(i) for i in range(len(steps))):
+        for i, (_, step, _) in enumerate(steps):
+            if finished(i):
+                continue
+            start = time.perf_counter()
+            step(budget.warmup + done[i])
+            seconds[i] += time.perf_counter() - start
+            done[i] += 1
+    timings = []
+    for (label, _, batch), count, total in zip(steps, done, seconds):
+        timings.append(Timing(count, total, batch))
+        progress(f"  {label}: {count} steps of {batch} in {total:.1f} s, "
+                 f"{timings[-1].windows_per_s:.1f} windows/s")
+    return timings
+
+
 # ------------------------------------------------------------------------------------------------
 # motionpred
 
@@ -443,25 +477,29 @@ def training_configs(selected: list[str] | None) -> list[tuple[str, str, dict]]:
 
 def section_training(data: PreparedData, windows: Windows, budgets: Budgets, matmul: dict,
                      selected: list[str] | None) -> list[dict]:
-    rows = []
+    """Every configuration in both dtypes, timed in turns (time_in_turns)."""
+    configs = []  # (row, step); the row is completed with the timing
     for label, name, hparams in training_configs(selected):
         batch = LSTM_BATCH if name in LSTM_MODELS else BATCH
         flops = models.flops_per_window(make_predictor(data, name, hparams).model)
-        train_flops = TRAIN_FLOP_FACTOR * flops
         for dtype, bf16 in (("float32", False), ("bfloat16", True)):
             predictor = make_predictor(data, name, hparams)
             if not any(p.requires_grad for p in predictor.model.parameters()):
                 progress(f"  {label}: no trainable parameters, left out")
                 break
             step = motionpred_step_fn(data, predictor, windows, batch, 0.0, bf16)
-            timing = time_steps(step, budgets.models, batch, f"{label}, {dtype}")
-            achieved = train_flops * timing.windows_per_s / 1e12
-            peak = matmul.get(f"{dtype}_tflops")
-            rows.append({"model": label, "name": name, "hparams": hparams, "dtype": dtype,
-                         **asdict(timing), "windows_per_s": timing.windows_per_s,
-                         "forward_flops_per_window": flops, "train_flops_per_window": train_flops,
-                         "achieved_tflops": achieved,
-                         "share_of_matmul": achieved / peak if peak else None})
+            configs.append(({"model": label, "name": name, "hparams": hparams, "dtype": dtype,
+                             "forward_flops_per_window": flops,
+                             "train_flops_per_window": TRAIN_FLOP_FACTOR * flops},
+                            (f"{label}, {dtype}", step, batch)))
+    timings = time_in_turns([timed for _, timed in configs], budgets.models)
+    rows = []
+    for (row, _), timing in zip(configs, timings):
+        achieved = row["train_flops_per_window"] * timing.windows_per_s / 1e12
+        peak = matmul.get(f"{row['dtype']}_tflops")
+        rows.append({**row, **asdict(timing), "windows_per_s": timing.windows_per_s,
+                     "achieved_tflops": achieved,
+                     "share_of_matmul": achieved / peak if peak else None})
     return rows
 
 
