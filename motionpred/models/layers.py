@@ -312,9 +312,9 @@ class EncoderLayer(nn.Module):
             return self.norm2(y + dropout(self.linear2(hidden), p, self.training))
         # CPU training: the same function with each dropout's scale folded into the linear layer
         # before it (relu(s z) = s relu(z) for s > 0), so a dropout is one masked pass, and the
-        # feed-forward's ReLU and dropout one pass together
-        # The masks go in place on the linear layers' 2-D outputs: a 3-D F.linear output is a view
-        # of one, and changing a view in place makes autograd copy its gradient.
+        # feed-forward's ReLU and dropout one pass together. The masks go in place on the linear
+        # layers' 2-D outputs: a 3-D F.linear output is a view of one, and changing a view in
+        # place makes autograd copy its gradient.
         scale = dropout_scale(p)
         width = x.shape[-1]
         attended = self.self_attn(x, keep, out_scale=scale, flat=True)  # s * attention (B*L', W)
