@@ -84,13 +84,15 @@ def random_words(count: int, device: torch.device) -> torch.Tensor:
     return torch.from_numpy(words.view(np.int64))
 
 
-def _draw(count: int, p: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """`count` 16-bit random slices (an int16 view of 64-bit draws) and the bool keep decision
-    made from each."""
+def _draw(count: int, p: float, device: torch.device,
+          width: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
+    """Random words with room for `count` values of `width` bytes (at least 2), their first
+    `count` 16-bit slices, and the bool keep decision made from each slice."""
     drop_levels = round(p * MASK_LEVELS)
-    slices = random_words(-(-count // SLICES_PER_DRAW), device).view(torch.int16)[:count]
+    words = random_words(-(-count * max(width, 2) // 8), device)
+    slices = words.view(torch.int16)[:count]
     # a uniform int16 u in [-32768, 32767] is below the threshold with probability drop/65536
-    return slices, slices >= drop_levels - MASK_LEVELS // 2
+    return words, slices >= drop_levels - MASK_LEVELS // 2
 
 
 def keep_mask(shape: torch.Size, p: float, device: torch.device) -> tuple[torch.Tensor, float]:
@@ -104,13 +106,13 @@ def keep_bits(shape: torch.Size, p: float, dtype: torch.dtype,
               device: torch.device) -> tuple[torch.Tensor, float]:
     """keep_mask as integers of dtype's width: all bits set where kept, none where dropped, so
     that applying it is a bitwise and (vectorised, and in place where the input is owned; torch's
-    CPU `where` and `masked_fill` are element-by-element loops). The same random draws as
-    keep_mask: the same seed keeps the same elements."""
-    slices, keep = _draw(math.prod(shape), p, device)
-    if dtype.itemsize == 2:  # written over the random slices, which are no longer needed
-        bits = slices.copy_(keep).neg_()
-    else:
-        bits = keep.to(INT_OF_WIDTH[dtype.itemsize]).neg_()
+    CPU `where` and `masked_fill` are element-by-element loops). The same random slices decide
+    as in keep_mask (the words are drawn in the same order): the same seed keeps the same
+    elements. The integers are written over the random words, drawn with room for them, which
+    spares a large allocation."""
+    count = math.prod(shape)
+    words, keep = _draw(count, p, device, dtype.itemsize)
+    bits = words.view(INT_OF_WIDTH[dtype.itemsize])[:count].copy_(keep).neg_()
     return bits.view(shape), dropout_scale(p)
 
 
