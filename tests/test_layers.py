@@ -184,7 +184,7 @@ def test_attention_dropout_trains_unfused_and_differs_from_eval():
         assert not torch.allclose(y, ours(x))
 
 
-@pytest.mark.parametrize("length", [12, 200])  # unfused bf16 path, fused float32 path
+@pytest.mark.parametrize("length", [12, 200])  # both through the chunked bf16 attention
 def test_bf16_autocast_is_close_to_float32(length):
     _, ours = twin_layers(p=0.0)
     ours.eval()

@@ -22,11 +22,9 @@ batch-first), so its state dict is interchangeable with one, and it computes the
   ReLU and mask are one in-place step whose output serves as ReLU's saved result.
 - attention runs through F.scaled_dot_product_attention (torch's fused kernel) in the input's
   dtype, except on CPU:
-  - bf16 training (autocast) runs `_ChunkedAttention`: softmax(q k^T) v over chunks of the batch
-    of about CHUNK_SCORES scores each, keeping the probabilities for its backward; on this CPU
-    torch's fused kernel is slow in bf16 and recomputes the scores in its backward.
-  - bf16 prediction with up to UNFUSED_BF16_MAX_SCORES scores per head runs unfused in bf16;
-    larger ones run the fused kernel in float32, which on this CPU beats its bf16 version.
+  - bf16 (autocast or bf16 weights) runs `_ChunkedAttention`: softmax(q k^T) v over chunks of
+    the batch of about CHUNK_SCORES scores each, keeping the probabilities for its backward; on
+    this CPU torch's fused kernel is slow in bf16 and recomputes the scores in its backward.
   - with dropout on the attention probabilities during training (the paper's
     nn.TransformerEncoderLayer default) it is computed unfused: softmax(q k^T / sqrt(d)), then
     dropout, then times v.
@@ -48,17 +46,13 @@ MASK_BITS = 16  # a drop decision compares a 16-bit random slice with a threshol
 MASK_LEVELS = 1 << MASK_BITS
 SLICES_PER_DRAW = 64 // MASK_BITS  # 16-bit slices in one 64-bit random number
 LAYER_NORM_EPS = 1e-5  # nn.TransformerEncoderLayer's default
-# Prediction under bf16 autocast on CPU: attention with at most this many scores per head
-# (L' x L) runs unfused in bf16, larger ones through the fused float32 kernel. Measured at batch
-# 128, 4 heads, forward + backward (torch 2.13, 2 cores): 120 x 120, d 64: fused f32 66 ms, fused
-# bf16 142 ms, unfused bf16 34 ms; 256 x 256, d 30: fused f32 150-180 ms, fused bf16 220-250,
-# unfused bf16 205-250.
-UNFUSED_BF16_MAX_SCORES = 128 * 128
-# bf16 training attention on CPU runs over chunks of the batch with about this many scores
-# each. Forward + backward, 512 heads of 256 x 256 scores, head width 30 (st_attention's spatial
+# bf16 attention on CPU runs over chunks of the batch with about this many scores each.
+# Training, forward + backward, 512 heads of 256 x 256 scores, head width 30 (st_attention's spatial
 # stack): chunks of 16 heads 57-79 ms, all at once 196-308 ms, torch's fused float32 kernel
 # 167-324 ms; 120 x 120, width 64: 25-28 ms against 55 unfused and 73 fused (2 cores). In
 # float32 the fused kernel stays: there the chunks measured ~7 % slower over a training step.
+# Prediction at batch 128 (bf16 weights) took 224 ms against 284 ms with the fused float32
+# kernel for the 256 x 256 scores and unfused bf16 for the 120 x 120 ones; at batch 1 the same.
 CHUNK_SCORES = 1 << 20
 
 
@@ -255,16 +249,14 @@ class SelfAttention(nn.Module):
         dtype = torch.get_autocast_dtype(device) if autocast else x.dtype
         drop = self.training and self.dropout > 0.0
         if q.is_cpu:
-            if (dtype == torch.bfloat16 and self.training and torch.is_grad_enabled()
-                    and not drop):
+            if dtype == torch.bfloat16 and not drop:
                 mode = "chunked"  # see _ChunkedAttention and CHUNK_SCORES
-            elif drop or (dtype == torch.bfloat16
-                          and q.shape[1] * k.shape[1] <= UNFUSED_BF16_MAX_SCORES):
+            elif drop:
                 mode = "unfused"
             else:
                 mode = "fused"
                 if autocast:
-                    dtype = torch.float32  # torch's fused CPU kernel is slower in bf16
+                    dtype = torch.float32  # e.g. float16 autocast: the fused float32 kernel
         else:
             mode = "unfused" if drop else "fused"
         q, k, v = (self._split_heads(t.to(dtype)) for t in (q, k, v))  # (B, h, L, d)
