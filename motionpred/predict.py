@@ -68,9 +68,9 @@ class Predictor:
 
         Unlike bf16 autocast, which casts the float32 weights again on every call, this keeps
         bf16 weights and activations throughout (normalisation stays float32). On the 2-core
-        development CPU, st_attention at batch 1 through `predict` took 4.6 ms this way against
-        6.0 ms under autocast and 8.2 ms in float32, and the demo model's test MAE moved by at
-        most 0.004 (docs/benchmarks.md). Not for training. The copy has its own normaliser, so
+        development CPU, st_attention at batch 1 through `predict` took 4.9 ms this way against
+        6.4 ms under autocast and 8.3 ms in float32 in one benchmark run (runs vary by up to
+        ~30 %), and the demo model's test MAE moved by at most 0.004 (docs/benchmarks.md). Not for training. The copy has its own normaliser, so
         moving it to another device leaves this predictor where it is."""
         model = copy.deepcopy(self.model).to(dtype).eval()
         return replace(self, model=model, normalizer=copy.copy(self.normalizer))
