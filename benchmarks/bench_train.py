@@ -253,18 +253,7 @@ class Timing:
 
 def time_steps(step: Callable[[int], None], budget: StepBudget, batch: int, label: str) -> Timing:
     """Run `step(k)` budget.warmup times untimed, then time at least min_steps and min_seconds."""
-    for k in range(budget.warmup):
-        step(k)
-    done = 0
-    start = time.perf_counter()
-    while done < budget.min_steps or (time.perf_counter() - start < budget.min_seconds
-                                      and done < budget.max_steps):
-        step(budget.warmup + done)
-        done += 1
-    timing = Timing(done, time.perf_counter() - start, batch)
-    progress(f"  {label}: {done} steps of {batch} in {timing.seconds:.1f} s, "
-             f"{timing.windows_per_s:.1f} windows/s")
-    return timing
+    return time_in_turns([(label, step, batch)], budget)[0]
 
 
 def time_in_turns(steps: list[tuple[str, Callable[[int], None], int]],
