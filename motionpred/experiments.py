@@ -35,7 +35,6 @@ import math
 import os
 import platform
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -51,14 +50,14 @@ from tqdm.auto import tqdm
 
 import motionpred
 from motionpred import experiment_report, losses, models
-from motionpred._io import atomic_write_text
+from motionpred._io import atomic_write_text, folder_lock
 from motionpred.config import Config, OptimConfig
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionFileError, MotionpredError
 from motionpred.evaluate import evaluate, zero_velocity_predictor
 from motionpred.machine import cpu_model
 from motionpred.predict import Predictor
-from motionpred.train import OPTIMIZERS, choose_device, train
+from motionpred.train import OPTIMIZERS, choose_device, clear_run, train
 
 log = logging.getLogger(__name__)
 
@@ -431,8 +430,7 @@ def read_history(run: Path) -> list[dict]:
 
 def run_cell(cell: Cell, config: dict, data: PreparedData, folder: Path, device: str) -> dict:
     """Train (unless the baseline) and evaluate one cell in `folder`; write folder/result.json."""
-    if folder.exists():
-        shutil.rmtree(folder)  # an interrupted run: start it again from scratch
+    clear_run(folder, also=("result.json",))  # an interrupted or outdated cell: start it again
     folder.mkdir(parents=True)
     start = time.perf_counter()
     # CPU seconds of this process (all threads) too: on a shared machine the wall time says more
@@ -573,69 +571,71 @@ def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, de
     if not any(not c.trained for c in cells):
         raise MotionFileError(grid.path, f"no {BASELINE} variant: the report needs the baseline row", key="variants")
 
-    records: dict[str, dict] = {}
-    trained_now = 0
-    bar = tqdm(cells, desc="cells", unit="cell", disable=not progress)
-    for cell in bar:
-        bar.set_postfix_str(cell.name)
-        config = cell_config(cell, data_sha, device, train_windows, data_dir)
-        folder = out / "runs" / cell.name
-        record = stored_result(folder, config)
-        if record is None:
-            log.info("running %s", cell.name)
-            record = run_cell(cell, config, data, folder, device)
-            trained_now += 1
-        records[cell.name] = record
-    bar.close()
-
-    checks: dict = {}
-    determinism_s = 0.0
-    trained = [c for c in cells if c.trained and records[c.name].get("mae") is not None]
-    if trained:
-        done = [c.name for c in trained if (out / "determinism" / c.name / "result.json").exists()]
-        if grid.determinism_cell in records:
-            name = grid.determinism_cell
-        elif done:
-            name = done[0]  # checked before: keep that check rather than train another cell
-        else:
-            name = min(trained, key=lambda c: (records[c.name]["train_s"], c.name)).name
-        cell = next(c for c in cells if c.name == name)
-        config = cell_config(cell, data_sha, device, train_windows, data_dir)
-        folder = out / "determinism" / name
-        again = stored_result(folder, config)
-        if again is None:
-            log.info("determinism: training %s again", name)
-            again = run_cell(cell, config, data, folder, device)
-            trained_now += 1
-        checks["determinism"] = determinism_check(records[name], again, folder)
-        determinism_s = again["wall_s"]
-    baseline = next(records[c.name] for c in cells if not c.trained)
-    checks["zero_velocity"] = zero_velocity_check(data_dir, baseline)
-
-    aggregate = experiment_report.aggregate(list(records.values()), grid.claims)
-    info = machine_info(device)
-    meta = {
-        "command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        **info, "data": str(data_dir), "data_name": data_dir.name, "data_sha256": data_sha,
-        "test_windows": baseline["windows"], "fps": data.fps,
-        "grid_file": str(grid.path), "grid_sha256": grid.sha256, "grid_description": grid.description,
-        "smoke": grid.smoke, "cells": len(cells), "only": only, "losses": grid.losses,
-        "budget": {"base_epochs": grid.epochs, "scale": scale, "epochs": scaled_epochs(grid.epochs, scale),
-                   "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads},
-        "grid_wall_s": sum(r["wall_s"] for r in records.values()) + determinism_s,
-        "trained_now": trained_now,
-    }
-    results = {"format": RESULTS_FORMAT, "version": RESULT_VERSION, "meta": meta, "claims_config": grid.claims,
-               "variants": grid.variants, "cells": records, "checks": checks, "aggregate": aggregate,
-               "ground_truth_plausibility": baseline["plausibility"]["ground_truth"]}
-    meta["invocation_wall_s"] = time.perf_counter() - started
-    report = experiment_report.render_report(results)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "results.json", json.dumps(results, indent=1, sort_keys=True, default=_json_default) + "\n")
-    atomic_write_text(out / "report.md", report)
-    if publish:
-        atomic_write_text(publish, report)
-    return results
+    with folder_lock(out):  # one grid run at a time in a folder
+        records: dict[str, dict] = {}
+        trained_now = 0
+        bar = tqdm(cells, desc="cells", unit="cell", disable=not progress)
+        for cell in bar:
+            bar.set_postfix_str(cell.name)
+            config = cell_config(cell, data_sha, device, train_windows, data_dir)
+            folder = out / "runs" / cell.name
+            record = stored_result(folder, config)
+            if record is None:
+                log.info("running %s", cell.name)
+                record = run_cell(cell, config, data, folder, device)
+                trained_now += 1
+            records[cell.name] = record
+        bar.close()
+
+        checks: dict = {}
+        determinism_s = 0.0
+        trained = [c for c in cells if c.trained and records[c.name].get("mae") is not None]
+        if trained:
+            done = [c.name for c in trained if (out / "determinism" / c.name / "result.json").exists()]
+            if grid.determinism_cell in records:
+                name = grid.determinism_cell
+            elif done:
+                name = done[0]  # checked before: keep that check rather than train another cell
+            else:
+                name = min(trained, key=lambda c: (records[c.name]["train_s"], c.name)).name
+            cell = next(c for c in cells if c.name == name)
+            config = cell_config(cell, data_sha, device, train_windows, data_dir)
+            folder = out / "determinism" / name
+            again = stored_result(folder, config)
+            if again is None:
+                log.info("determinism: training %s again", name)
+                again = run_cell(cell, config, data, folder, device)
+                trained_now += 1
+            checks["determinism"] = determinism_check(records[name], again, folder)
+            determinism_s = again["wall_s"]
+        baseline = next(records[c.name] for c in cells if not c.trained)
+        checks["zero_velocity"] = zero_velocity_check(data_dir, baseline)
+
+        aggregate = experiment_report.aggregate(list(records.values()), grid.claims)
+        info = machine_info(device)
+        meta = {
+            "command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            **info, "data": str(data_dir), "data_name": data_dir.name, "data_sha256": data_sha,
+            "test_windows": baseline["windows"], "fps": data.fps,
+            "grid_file": str(grid.path), "grid_sha256": grid.sha256, "grid_description": grid.description,
+            "smoke": grid.smoke, "cells": len(cells), "only": only, "losses": grid.losses,
+            "budget": {"base_epochs": grid.epochs, "scale": scale, "epochs": scaled_epochs(grid.epochs, scale),
+                       "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads},
+            "grid_wall_s": sum(r["wall_s"] for r in records.values()) + determinism_s,
+            "trained_now": trained_now,
+        }
+        results = {"format": RESULTS_FORMAT, "version": RESULT_VERSION, "meta": meta, "claims_config": grid.claims,
+                   "variants": grid.variants, "cells": records, "checks": checks, "aggregate": aggregate,
+                   "ground_truth_plausibility": baseline["plausibility"]["ground_truth"]}
+        meta["invocation_wall_s"] = time.perf_counter() - started
+        report = experiment_report.render_report(results)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "results.json", json.dumps(results, indent=1, sort_keys=True, default=_json_default) + "\n")
+        atomic_write_text(out / "report.md", report)
+        if publish:
+            atomic_write_text(publish, report)
+        return results
 
 
 def _json_default(value: Any) -> Any:

@@ -29,13 +29,12 @@ import json
 import logging
 import os
 import re
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 from motionpred import models, representations
-from motionpred._io import atomic_write_text
+from motionpred._io import LOCK_NAME, TEMPORARY_NAME, atomic_write_text, folder_lock, make_parent_folder
 from motionpred.config import Config, apply_override, parse_value
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionFileError, MotionpredError
@@ -157,6 +156,18 @@ def _write_json(path: Path, obj) -> None:
     atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
 
 
+def _check_folder(out: Path) -> None:
+    """A sweep writes a new or empty folder, or continues one of its own (with a sweep.json)."""
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir():
+        raise MotionpredError(f"--out {out}: is a file; a sweep is a folder")
+    entries = sorted(e.name for e in out.iterdir() if e.name != LOCK_NAME and not TEMPORARY_NAME.match(e.name))
+    if entries and SWEEP_FILE not in entries:
+        raise MotionpredError(f"--out {out}: not a sweep folder (no {SWEEP_FILE}) and not empty "
+                              f"({', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''}); choose another --out")
+
+
 def _start(out: Path, base: Config, axes: Sequence[GridAxis]) -> None:
     """Record the sweep's base config, or check that it is the recorded one."""
     path = out / SWEEP_FILE
@@ -198,9 +209,7 @@ def _train_one(cfg: Config, run: Path, progress: bool) -> dict:
     if (run / "last.pt").exists():
         log.info("%s: resuming from its last.pt", run.name)
         result = train(cfg, run, resume=True, progress=progress)
-    else:
-        if run.exists():  # killed before its first checkpoint: nothing worth keeping
-            shutil.rmtree(run)
+    else:  # new, or killed before its first checkpoint: train starts it afresh
         result = train(cfg, run, progress=progress)
     record = {"epochs": result.epochs, "stopped": result.stopped, "windows_per_s": result.windows_per_s}
     _write_json(run / TRAIN_FILE, record)
@@ -328,49 +337,53 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
     clashes = sorted({n for n in names if names.count(n) > 1})
     if clashes:
         raise MotionpredError(f"grid values that give the same folder name: {', '.join(clashes)}")
-    _start(out, base, axes)
+    _check_folder(out)
+    make_parent_folder(out)
+    out.mkdir(exist_ok=True)
+    with folder_lock(out):  # one sweep at a time in a folder
+        _start(out, base, axes)
 
-    result = SweepResult(out=out, keys=[a.key for a in axes], rows=[])
-    for number, (name, values, cfg) in enumerate(configs, start=1):
-        run = out / name
-        where = f"[{number}/{len(configs)}] {name}"
-        if (run / RESULT_FILE).exists():
-            log.info("%s: finished before, skipped", where)
-            result.skipped.append(name)
-            result.rows.append(_read_json(run / RESULT_FILE))
-            continue
-        if (run / TRAIN_FILE).exists():
-            train_record = _read_json(run / TRAIN_FILE)
-        else:
-            log.info("%s: training", where)
-            train_record = _train_one(cfg, run, progress)
-            result.trained.append(name)
-        row = _evaluate_one(cfg, run, values, data, train_record)
-        result.rows.append(row)
-        h = last_horizon([row])
-        log.info("%s: %d epochs (%s), validation MAE@%s %s", where, row["epochs"], row["stopped"], h,
-                 f"{row['val_mae'][h]:.4f}" if row.get("val_mae") else "-")
-    # every finished combination in the folder, not only this call's grid: a grown grid
-    # summarises everything that was trained
-    grid = _read_json(out / SWEEP_FILE)["grid"]
-    keys = [g["key"] for g in grid]
-    seen = {r["slug"] for r in result.rows}
-    for values in combinations([GridAxis(g["key"], g["values"]) for g in grid]):
-        path = out / slug(values) / RESULT_FILE
-        if slug(values) not in seen and path.exists():
-            result.rows.append(_read_json(path))
-    result.keys = keys
-    horizon = last_horizon(result.rows)
-    result.rows.sort(key=lambda r: _sort_key(r, horizon or ""))
-    result.baseline = _baseline(out, data, base.train.eval_batch_size)
-    write_summary(out, keys, result.rows, result.baseline)
-    if plot and result.rows:
-        from motionpred import plots
+        result = SweepResult(out=out, keys=[a.key for a in axes], rows=[])
+        for number, (name, values, cfg) in enumerate(configs, start=1):
+            run = out / name
+            where = f"[{number}/{len(configs)}] {name}"
+            if (run / RESULT_FILE).exists():
+                log.info("%s: finished before, skipped", where)
+                result.skipped.append(name)
+                result.rows.append(_read_json(run / RESULT_FILE))
+                continue
+            if (run / TRAIN_FILE).exists():
+                train_record = _read_json(run / TRAIN_FILE)
+            else:
+                log.info("%s: training", where)
+                train_record = _train_one(cfg, run, progress)
+                result.trained.append(name)
+            row = _evaluate_one(cfg, run, values, data, train_record)
+            result.rows.append(row)
+            h = last_horizon([row])
+            log.info("%s: %d epochs (%s), validation MAE@%s %s", where, row["epochs"], row["stopped"], h,
+                     f"{row['val_mae'][h]:.4f}" if row.get("val_mae") else "-")
+        # every finished combination in the folder, not only this call's grid: a grown grid
+        # summarises everything that was trained
+        grid = _read_json(out / SWEEP_FILE)["grid"]
+        keys = [g["key"] for g in grid]
+        seen = {r["slug"] for r in result.rows}
+        for values in combinations([GridAxis(g["key"], g["values"]) for g in grid]):
+            path = out / slug(values) / RESULT_FILE
+            if slug(values) not in seen and path.exists():
+                result.rows.append(_read_json(path))
+        result.keys = keys
+        horizon = last_horizon(result.rows)
+        result.rows.sort(key=lambda r: _sort_key(r, horizon or ""))
+        result.baseline = _baseline(out, data, base.train.eval_batch_size)
+        write_summary(out, keys, result.rows, result.baseline)
+        if plot and result.rows:
+            from motionpred import plots
 
-        metric = "val_mae" if any(r.get("val_mae") for r in result.rows) else "test_mae"
-        baseline = (result.baseline or {}).get(metric, {}).get(horizon)
-        result.plot = plots.plot_sweep(keys, result.rows, out / PLOT_FILE, metric=metric,
-                                       horizon=horizon, baseline=baseline,
-                                       title=f"{base.model.name} sweep: {len(result.rows)} combinations")
-    return result
+            metric = "val_mae" if any(r.get("val_mae") for r in result.rows) else "test_mae"
+            baseline = (result.baseline or {}).get(metric, {}).get(horizon)
+            result.plot = plots.plot_sweep(keys, result.rows, out / PLOT_FILE, metric=metric,
+                                           horizon=horizon, baseline=baseline,
+                                           title=f"{base.model.name} sweep: {len(result.rows)} combinations")
+        return result
 

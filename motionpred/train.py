@@ -4,6 +4,15 @@ Writes into the run folder: ``config.json``, ``metrics.jsonl`` (one line per epo
 ``last.pt`` and ``best.pt`` (best validation MAE at the last horizon; see `checkpoint`), and
 TensorBoard events under ``tb/`` when tensorboard is installed. ``resume=True`` continues a run
 from its ``last.pt`` (model, optimizer, schedule, RNG, epoch, elapsed time).
+
+A run folder is always resumable or clearly restartable, whenever the process is killed:
+- one process writes it at a time (`FOLDER/.motionpred.lock`; a second exits naming the holder);
+- every file is written to a temporary name and renamed; temporaries a kill left are removed on
+  the next start;
+- ``last.pt`` is the truth: it carries the per-epoch records, and ``metrics.jsonl`` is rewritten
+  from them after each save (and on resume), so it never lists an epoch the checkpoint lacks;
+- a folder killed before its first checkpoint holds only ``config.json`` (and ``tb/``): a new
+  ``train --out`` into it starts afresh, and ``--resume`` says so.
 """
 
 from __future__ import annotations
@@ -11,16 +20,20 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from motionpred import models, representations
-from motionpred._io import atomic_write_text
+from motionpred._io import (LOCK_NAME, TEMPORARY_NAME, atomic_path, atomic_write_text, folder_lock,
+                           make_parent_folder, remove_stale_temporaries)
 from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import Config
 from motionpred.dataset import PreparedData, WindowDataset
@@ -34,6 +47,10 @@ log = logging.getLogger(__name__)
 OPTIMIZERS = ("adam", "adamw", "sgd", "noam")
 # Frames used to fit the normaliser of a non-axis-angle representation (a random subset).
 NORMALIZER_FRAMES = 200_000
+# What a run writes before its first checkpoint: a folder holding only these (and no last.pt) is
+# an interrupted start, which a new run into it may clear.
+RUN_START_FILES = ("config.json", "metrics.jsonl", "tb")
+TENSORBOARD_FILE = re.compile(r"^events\.out\.tfevents\.")
 
 
 def choose_device(name: str) -> torch.device:
@@ -132,20 +149,102 @@ class _Events:
             self.writer.close()
 
 
-def _trim_metrics(path: Path, last_epoch: int) -> None:
-    """Drop the metrics.jsonl lines of epochs after `last_epoch`, the checkpoint's: a run killed
-    between writing an epoch's line and saving its last.pt repeats that epoch when resumed."""
+def _trim_metrics(path: Path, last_epoch: int) -> list[dict]:
+    """The metrics.jsonl records up to `last_epoch`, for checkpoints written before they carried
+    their history: a run killed between an epoch's line and its last.pt repeats that epoch."""
     if not path.exists():
+        return []
+    records = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            record = json.loads(line) if line.strip() else None
+        except json.JSONDecodeError:
+            continue  # a line cut short by a kill
+        if isinstance(record, dict) and record.get("epoch", 0) <= last_epoch:
+            records.append(record)
+    return records
+
+
+def _write_metrics(path: Path, history: list[dict]) -> None:
+    atomic_write_text(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in history))
+
+
+def _interrupted_start(run: Path) -> list[Path]:
+    """What an earlier run left in `run` before its first checkpoint (to clear), or a
+    MotionpredError when the folder holds a run to resume or anything train did not write."""
+    if not (run.exists() or run.is_symlink()):
+        return []
+    if not run.is_dir():
+        raise MotionpredError(f"--out {run}: is a file; a run is a folder")
+    entries = [e for e in run.iterdir() if e.name != LOCK_NAME and not TEMPORARY_NAME.match(e.name)]
+    names = {e.name for e in entries}
+    if "last.pt" in names:
+        raise MotionpredError(f"{run} already holds a run; use --resume to continue it or choose another --out")
+    foreign = sorted(names - set(RUN_START_FILES))
+    tb = run / "tb"
+    if tb.exists() and (not tb.is_dir() or any(not TENSORBOARD_FILE.match(e.name) for e in tb.iterdir())):
+        foreign.append("tb/")
+    if foreign:
+        raise MotionpredError(f"--out {run}: holds files train did not write ({', '.join(foreign[:3])}"
+                              f"{', ...' if len(foreign) > 3 else ''}); choose another --out")
+    return entries
+
+
+def clear_run(run: str | Path, also: Sequence[str] = ()) -> None:
+    """Delete a run folder that holds nothing but what train (and the names in `also`) wrote;
+    a MotionpredError, deleting nothing, if it holds anything else."""
+    run = Path(run)
+    if not run.exists():
         return
-    lines = path.read_text(encoding="utf-8").splitlines()
-    kept = [line for line in lines if line.strip() and json.loads(line).get("epoch", 0) <= last_epoch]
-    if len(kept) != len(lines):
-        atomic_write_text(path, "".join(line + "\n" for line in kept))
+    own = set(RUN_START_FILES) | {"last.pt", "best.pt", LOCK_NAME, *also}
+    foreign = sorted(e.name for e in run.iterdir() if e.name not in own and not TEMPORARY_NAME.match(e.name))
+    tb = run / "tb"
+    if tb.is_dir() and any(not TENSORBOARD_FILE.match(e.name) for e in tb.iterdir()):
+        foreign.append("tb/")
+    if foreign:
+        raise MotionpredError(f"{run}: holds files a run did not write ({', '.join(foreign[:3])}); "
+                              "not deleting it: move them away or choose another output folder")
+    with folder_lock(run):
+        _clear([e for e in run.iterdir() if e.name != LOCK_NAME])
+    run.rmdir()
+
+
+def _clear(entries: list[Path]) -> None:
+    for entry in entries:
+        if entry.is_dir():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink(missing_ok=True)
 
 
 def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
-    """Train as configured; returns when the epochs, the time budget or the patience are spent."""
+    """Train as configured; returns when the epochs, the time budget or the patience are spent.
+
+    The run folder is locked for the whole call (see the module's docstring)."""
     run = Path(run)
+    if resume:
+        if not run.is_dir():
+            raise MotionpredError(f"--resume {run}: no such run folder")
+        with folder_lock(run):
+            if not (run / "last.pt").exists():
+                raise MotionpredError(f"--resume {run}: no last.pt, the run was stopped before its first "
+                                      f"checkpoint; start it afresh with `train --out {run}`")
+            return _train(cfg, run, resume, progress)
+    _interrupted_start(run)  # refuse early, before reading any data
+    created = not run.exists()
+    make_parent_folder(run)
+    run.mkdir(exist_ok=True)
+    try:
+        with folder_lock(run):
+            return _train(cfg, run, resume, progress)
+    except MotionpredError:
+        if created and not any(e.name != LOCK_NAME for e in run.iterdir()):
+            run.rmdir()  # a bad configuration or data leaves nothing behind
+        raise
+
+
+def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
+    remove_stale_temporaries(run)
     ckpt = None
     if resume:
         ckpt = load_checkpoint(run / "last.pt")
@@ -153,8 +252,9 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
         # a resumed run keeps its configuration; only the budget may be extended
         saved.train.epochs, saved.train.max_minutes = cfg.train.epochs, cfg.train.max_minutes
         cfg = saved
-    elif (run / "last.pt").exists():
-        raise MotionpredError(f"{run} already holds a run; use --resume to continue it or choose another --out")
+        aborted: list[Path] = []
+    else:
+        aborted = _interrupted_start(run)  # again, now that we hold the lock
     if not cfg.data.path:
         raise MotionpredError("no prepared data: pass --data DIR (a folder made by `motionpred prepare`)")
     data = PreparedData(cfg.data.path)
@@ -189,7 +289,8 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
     horizons = default_horizons(data.tgt_len)
     last_h = str(horizons[-1])
-    state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": None, "bad_epochs": 0}
+    # history: the metrics.jsonl records, kept in the checkpoint so the two always agree
+    state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": None, "bad_epochs": 0, "history": []}
     if ckpt is not None:
         model.load_state_dict(ckpt["state_dict"])
         if optimizer is not None:
@@ -199,10 +300,18 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
         _set_rng_state(ckpt["rng"])
         log.info("resuming %s at epoch %d", run, state["epoch"] + 1)
 
-    run.mkdir(parents=True, exist_ok=True)
     if ckpt is not None:
-        _trim_metrics(run / "metrics.jsonl", state["epoch"])
-    (run / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1, sort_keys=True) + "\n")
+        if "history" not in state:  # a checkpoint from before they carried it
+            state["history"] = _trim_metrics(run / "metrics.jsonl", state["epoch"])
+        _write_metrics(run / "metrics.jsonl", state["history"])
+        if state["best"] is not None and state["best"]["epoch"] == state["epoch"]:
+            # killed between saving last.pt and its copy best.pt: they are the same state
+            with atomic_path(run / "best.pt") as tmp:
+                shutil.copyfile(run / "last.pt", tmp)
+    elif aborted:
+        log.warning("%s: the previous run here stopped before its first checkpoint; starting afresh", run)
+        _clear(aborted)
+    atomic_write_text(run / "config.json", json.dumps(cfg.to_dict(), indent=1, sort_keys=True) + "\n")
     events = _Events(run / "tb", t.tensorboard)
     num_batches = math.ceil(len(train_set) / t.batch_size)
     total_steps = max(1, t.epochs * num_batches)
@@ -223,7 +332,7 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
                 "optimizer": optimizer.state_dict() if optimizer else {},
                 "scheduler": scheduler.state_dict() if scheduler else {},
                 "rng": _rng_state(),
-                "train_state": dict(state)}
+                "train_state": {**state, "history": list(state["history"])}}
 
     stopped = "epochs"
     throughput = 0.0
@@ -298,12 +407,13 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
                 state["bad_epochs"] = 0
             else:
                 state["bad_epochs"] += 1
-            with open(run / "metrics.jsonl", "a", encoding="utf-8") as f:
-                f.write(json.dumps(record, sort_keys=True) + "\n")
-            events.scalars(record, epoch)
-            save_checkpoint(checkpoint_state(), run / "last.pt")
+            state["history"].append(record)
+            payload = checkpoint_state()
+            save_checkpoint(payload, run / "last.pt")
             if improved:
-                save_checkpoint(checkpoint_state(), run / "best.pt")
+                save_checkpoint(payload, run / "best.pt")
+            _write_metrics(run / "metrics.jsonl", state["history"])
+            events.scalars(record, epoch)
             log.info("epoch %d: train %.4g, val %s, MAE@%s %s, %.0f windows/s", epoch, record["train_loss"],
                      f"{record['val_loss']:.4g}" if "val_loss" in record else "-", last_h,
                      f"{record['val_mae'][last_h]:.4f}" if "val_mae" in record else "-", throughput)

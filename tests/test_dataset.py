@@ -157,7 +157,9 @@ def test_bad_files_are_skipped_and_listed(layout, tmp_path):
     summary = prepare([layout], tmp_path / "out", progress=False)
     skipped = {Path(s["path"]).name: s["reason"] for s in summary.skipped}
     assert set(skipped) == {"walking_4.txt", "walking_5.txt"}
-    assert all("walking_" in reason for reason in skipped.values())  # the reason names the file
+    # the reason says what is wrong without repeating the path, which is listed beside it
+    assert all("walking_" not in reason and reason for reason in skipped.values())
+    assert skipped["walking_4.txt"].startswith("line 1: 2 columns")
     meta = PreparedData(summary.out).meta
     assert len(meta["provenance"]["skipped"]) == 2
     with pytest.raises(MotionpredError, match="walking_4.txt"):
