@@ -23,6 +23,12 @@ from motionpred.errors import MotionpredError
 
 UP_AXES = ("x", "y", "z")
 
+# The largest |value| of an offset or a root translation, in the skeleton's units. Mocap volumes
+# are tens of metres and even a long inertial-suit walk in mm stays below 1e7 (10 km); at 1e7 the
+# float32 of the prepared dataset still resolves 1 unit, and squares summed for statistics stay
+# far inside float32's range. Beyond it, a value is a corrupt file (1e300 makes FK overflow).
+MAX_LENGTH = 1e7
+
 
 @dataclass(eq=False)
 class Skeleton:
@@ -52,6 +58,18 @@ class Skeleton:
                     "parents must come before their children")
         if len(set(self.names)) != num_joints:
             raise MotionpredError("skeleton: joint names are not unique")
+        for j, name in enumerate(self.names):
+            try:
+                name.encode("utf-8")
+            except UnicodeEncodeError:  # a lone surrogate: no file or terminal can hold the name
+                raise MotionpredError(f"skeleton: joint {j}'s name {name!r} is not valid Unicode "
+                                      "text") from None
+        bad = ~(np.abs(self.offsets) <= MAX_LENGTH)  # (J, 3); NaN compares False
+        if bad.any():
+            j = int(np.argmax(bad.any(axis=1)))
+            kind = "finite" if not np.isfinite(self.offsets[j]).all() else f"within +-{MAX_LENGTH:g} (MAX_LENGTH)"
+            raise MotionpredError(f"skeleton: joint {j} ({self.names[j]}) has offset "
+                                  f"{self.offsets[j].tolist()}; offsets must be {kind}")
         if self.up_axis not in UP_AXES:
             raise MotionpredError(f"skeleton: up_axis must be one of {UP_AXES}, got {self.up_axis!r}")
         self._index = {name: j for j, name in enumerate(self.names)}

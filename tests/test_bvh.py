@@ -369,6 +369,28 @@ BAD_FILES: dict[str, tuple[str, str, int | str | None]] = {
                         "Frame Time must be a positive number", H + 3),
     "no frames line": (HIERARCHY + "MOTION\nFrame Time: 0.1\n" + ROW + "\n", "expected 'Frames: N'",
                        H + 2),
+    # 1 / 1e-320 overflows to inf fps; 1e300 s per frame is 1e-300 fps
+    "subnormal frame time": (HIERARCHY + "MOTION\nFrames: 1\nFrame Time: 1e-320\n" + ROW + "\n",
+                             "Frame Time must lie between 1e-05 and 1000 s (a frame rate of 0.001 to "
+                             "100000 fps), found '1e-320'", H + 3),
+    "huge frame time": (HIERARCHY + "MOTION\nFrames: 1\nFrame Time: 1e300\n" + ROW + "\n",
+                        "Frame Time must lie between", H + 3),
+    "huge rotation": (HIERARCHY + "MOTION\nFrames: 2\nFrame Time: 0.1\n" + ROW
+                      + "\n0 0 0 0 0 0 0 1e300 0 0 0\n",
+                      "value '1e300' in frame 2 is beyond +-57295.8 degrees (MAX_ROTATION; channel 8: "
+                      "Chest Zrotation)", H + 5),
+    "huge position": (HIERARCHY + "MOTION\nFrames: 1\nFrame Time: 0.1\n-2e7 0 0 0 0 0 0 0 0 0 0\n",
+                      "beyond +-1e+07 units (MAX_LENGTH; channel 1: Hips Xposition)", H + 4),
+    "huge offset": (HIERARCHY.replace("OFFSET 0.0 2.0 0.0", "OFFSET 0.0 1e300 0.0") + GOOD_MOTION,
+                    "OFFSET values must lie within +-1e+07 (MAX_LENGTH), found '0.0 1e300 0.0'", "1e300"),
+    "huge end site": (HIERARCHY.replace("OFFSET 0.0 0.7 0.0", "OFFSET 0.0 -1e12 0.0") + GOOD_MOTION,
+                      "OFFSET values must lie within", "-1e12"),
+    "superscript frame count": (HIERARCHY + "MOTION\nFrames: \u00b2\nFrame Time: 0.1\n",
+                                "frame count must be a whole number, found '\u00b2'", H + 2),
+    "frame count of 5000 digits": (HIERARCHY + "MOTION\nFrames: " + "9" * 5000 + "\nFrame Time: 0.1\n",
+                                   "frame count must be a whole number", H + 2),
+    "superscript channel count": (HIERARCHY.replace("CHANNELS 0", "CHANNELS \u00b2") + GOOD_MOTION,
+                                  "CHANNELS must be followed by the number of channels", "\u00b2"),
 }
 
 
@@ -389,6 +411,26 @@ def test_bad_input_raises_motion_file_error_naming_file_and_line(tmp_path: Path,
         where = matches[0]
     assert err.line == where, str(err)
     assert f"{path.name}:{where}: " in str(err)
+
+
+def test_a_3000_deep_chain_round_trips(tmp_path: Path) -> None:
+    # the writer walked the tree recursively and overflowed Python's stack here
+    depth = 3000
+    rng = np.random.default_rng(0)
+    skeleton = Skeleton(names=[f"j{i}" for i in range(depth)], parents=np.arange(depth) - 1,
+                        offsets=rng.normal(size=(depth, 3)))
+    motion = Motion(rotations=rng.normal(scale=0.5, size=(3, depth, 3)), fps=30, skeleton=skeleton,
+                    root_translation=rng.normal(size=(3, 3)))
+    path = tmp_path / "deep.bvh"
+    bvh.write(motion, path)
+    back = bvh.read(path)
+    assert back.skeleton.names == skeleton.names
+    np.testing.assert_array_equal(back.skeleton.parents, skeleton.parents)
+    np.testing.assert_allclose(back.skeleton.offsets, skeleton.offsets, atol=1e-6)
+    np.testing.assert_allclose(rotmats(back.rotations), rotmats(motion.rotations), atol=ROUND_TRIP_TOL)
+    # the indentation stops growing, so the file stays linear in the number of joints
+    assert path.stat().st_size < 1000 * depth
+    assert back.positions().shape == (3, depth, 3)
 
 
 def test_missing_file_is_a_motion_file_error(tmp_path: Path) -> None:

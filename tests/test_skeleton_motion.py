@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
 from motionpred import Motion, MotionpredError, Skeleton
+from motionpred import motion as motion_module
 from motionpred import rotations as rot
 
 
@@ -136,3 +139,65 @@ def test_slicing_keeps_everything_aligned():
     part = clip[10:20]
     assert part.num_frames == 10 and part.root_translation.shape == (10, 3)
     assert np.array_equal(part.rotations, clip.rotations[10:20])
+
+
+@pytest.mark.parametrize("offset, problem", [
+    (np.nan, r"joint 1 \(j1\) has offset \[nan, 0.0, 0.0\]; offsets must be finite"),
+    (np.inf, r"joint 1 \(j1\) has offset \[inf, 0.0, 0.0\]; offsets must be finite"),
+    (1e300, r"joint 1 \(j1\) has offset \[1e\+300, 0.0, 0.0\]; offsets must be within \+-1e\+07"),
+])
+def test_skeleton_refuses_non_finite_and_absurd_offsets_naming_the_joint(offset, problem):
+    offsets = np.zeros((3, 3))
+    offsets[1, 0] = offset
+    with pytest.raises(MotionpredError, match=problem):
+        Skeleton(names=["j0", "j1", "j2"], parents=[-1, 0, 1], offsets=offsets)
+
+
+def test_skeleton_refuses_names_that_are_not_unicode_text():
+    with pytest.raises(MotionpredError, match="joint 1's name 'b\\\\udcff' is not valid Unicode"):
+        Skeleton(names=["a", "b\udcff"], parents=[-1, 0], offsets=np.zeros((2, 3)))
+
+
+def test_motion_refuses_absurd_rotations_and_translations():
+    skel = chain(2)
+    rot = np.zeros((4, 2, 3))
+    rot[2, 1, 1] = 1e300
+    with pytest.raises(MotionpredError, match=r"clip.npz: rotations beyond \+-1000 rad \(MAX_ROTATION\): "
+                                              r"frame 2, joint 1 \(j1\), axis y is 1e\+300"):
+        Motion(rot, 60, skel, source="clip.npz")
+    Motion(np.full((4, 2, 3), 100.0), 60, skel)  # unwrapped exp maps of many turns are kept
+    trans = np.zeros((4, 3))
+    trans[3, 2] = -1e9
+    with pytest.raises(MotionpredError, match=r"root_translation values beyond \+-1e\+07 units "
+                                              r"\(MAX_LENGTH\): frame 3, axis z is -1e\+09"):
+        Motion(np.zeros((4, 2, 3)), 60, skel, root_translation=trans)
+
+
+@pytest.mark.parametrize("fps", [0.0, -30.0, float("nan"), float("inf"), 1e-300, 1e300])
+def test_motion_refuses_implausible_fps(fps):
+    with pytest.raises(MotionpredError, match="frame rate"):
+        Motion(np.zeros((4, 2, 3)), fps, chain(2), source="clip.bvh")
+
+
+@pytest.mark.parametrize("fps, problem", [
+    (float("nan"), "the target frame rate nan is not a finite number"),
+    (0.0, "the target frame rate 0 fps is outside the plausible range 0.001 to 100000 fps"),
+    (-60.0, "the target frame rate -60 fps is outside"),
+    (float("inf"), "the target frame rate inf is not a finite number"),
+    (1e9, "the target frame rate 1e+09 fps is outside"),
+])
+def test_resample_refuses_bad_target_fps(fps, problem):
+    clip = smooth_clip(50, 60)
+    with pytest.raises(MotionpredError, match=f"synthetic: cannot resample: {re.escape(problem)}"):
+        clip.resample(fps)
+
+
+def test_resample_refuses_an_output_beyond_the_size_bound_before_allocating(monkeypatch):
+    clip = smooth_clip(601, 60, joints=3)  # 10 s
+    # 10 s at 1e5 fps on 3 joints is 1e6 frames x 9 = 9e6 values; lower the bound below it
+    monkeypatch.setattr(motion_module, "MAX_RESAMPLED_VALUES", 10 ** 6)
+    with pytest.raises(MotionpredError, match=r"synthetic: resampling 601 frames at 60 fps to 100000 fps "
+                                              r"would make 1000001 frames x 3 joints x 3 = 9e\+06 values "
+                                              r"\(0.0671 GiB\); the limit is 1e\+06 values \(0.00745 GiB\)"):
+        clip.resample(1e5)
+    assert clip.resample(1000).num_frames == 10001  # below the bound: fine

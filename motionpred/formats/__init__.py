@@ -7,10 +7,12 @@ from its keys (AMASS files hold `poses`, motionpred's own files hold `rotations`
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import zipfile
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -42,6 +44,19 @@ def _module(fmt: str):
     if fmt not in FORMATS:
         raise MotionpredError(f"unknown format {fmt!r}; known formats: {', '.join(FORMATS)}")
     return importlib.import_module(FORMATS[fmt])
+
+
+@contextlib.contextmanager
+def file_errors(path: str | os.PathLike) -> Iterator[None]:
+    """Inside it, a MotionpredError (the validation of Skeleton and of Motion, whose messages start
+    with the clip's source, ``str(path)``) becomes a MotionFileError of `path`, for readers."""
+    try:
+        yield
+    except MotionFileError:
+        raise
+    except MotionpredError as err:
+        problem = str(err).removeprefix(f"{path}: ")
+        raise MotionFileError(path, problem) from None
 
 
 def open_npz(path: str | os.PathLike) -> np.lib.npyio.NpzFile:

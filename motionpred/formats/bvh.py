@@ -47,8 +47,9 @@ from scipy.spatial.transform import Rotation
 
 from motionpred._io import atomic_path
 from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.motion import Motion
-from motionpred.skeleton import Skeleton
+from motionpred.formats import file_errors
+from motionpred.motion import MAX_FPS, MAX_ROTATION, MIN_FPS, Motion
+from motionpred.skeleton import MAX_LENGTH, Skeleton
 
 # 1/Frame Time within this relative distance of an integer is taken to be that integer.
 FPS_SNAP_TOLERANCE = 1e-3
@@ -56,6 +57,13 @@ FPS_SNAP_TOLERANCE = 1e-3
 # Decimals written for offsets, translations and Euler angles (degrees): 1e-6 deg is 2e-8 rad,
 # far below the 1e-5 round-trip tolerance, while keeping files about as small as common exporters'.
 WRITE_DECIMALS = 6
+
+# Blocks deeper than this are written without further indentation: the braces carry the structure,
+# and indenting every line of a 3000-joint chain by its depth would write 27 million tabs.
+MAX_INDENT_DEPTH = 64
+
+# The bound on a rotation channel, degrees: motionpred's MAX_ROTATION (radians), 159 turns.
+MAX_ROTATION_DEGREES = float(np.rad2deg(MAX_ROTATION))
 
 # Canonical spelling of every channel name, looked up case-insensitively.
 _CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
@@ -115,15 +123,16 @@ def read(path: str | os.PathLike) -> Motion:
     values = _parse_values(path, lines, data_start, num_frames, hierarchy)  # (T, C)
     rotations, translation = _channels_to_motion(path, values, hierarchy)
 
-    fps = 1.0 / frame_time
+    fps = 1.0 / frame_time  # within [MIN_FPS, MAX_FPS]: the header's check
     nearest = round(fps)
     if nearest >= 1 and abs(fps - nearest) <= FPS_SNAP_TOLERANCE * nearest:
         fps = float(nearest)
 
-    skeleton = Skeleton(names=hierarchy.names, parents=hierarchy.parents, offsets=hierarchy.offsets,
-                        units=None, up_axis="y", row_vector=False)
-    return Motion(rotations=rotations, fps=fps, skeleton=skeleton, root_translation=translation,
-                  source=str(path))
+    with file_errors(path):
+        skeleton = Skeleton(names=hierarchy.names, parents=hierarchy.parents,
+                            offsets=hierarchy.offsets, units=None, up_axis="y", row_vector=False)
+        return Motion(rotations=rotations, fps=fps, skeleton=skeleton, root_translation=translation,
+                      source=str(path))
 
 
 def read_hierarchy(path: str | os.PathLike) -> BvhHierarchy:
@@ -166,32 +175,37 @@ def write(motion: Motion, path: str | os.PathLike,
         raise MotionpredError(f"{path}: end_sites names joints the skeleton lacks: {', '.join(unknown)}")
 
     children: list[list[int]] = [[] for _ in range(len(skeleton))]
+    depth = [0] * len(skeleton)  # (J,) nesting level; parents come before children
     for j in range(1, len(skeleton)):
         children[int(skeleton.parents[j])].append(j)
+        depth[j] = depth[int(skeleton.parents[j])] + 1
 
     order: list[int] = []  # depth-first joint order of the file
     text = io.StringIO()
     text.write("HIERARCHY\n")
-
-    def emit(joint: int, depth: int) -> None:
-        tabs = "\t" * depth
+    # Depth-first with an explicit stack (a recursive walk overflows Python's stack on deep
+    # chains): (joint, False) opens the joint's block, (joint, True) closes it after its children.
+    stack = [(0, False)]
+    while stack:
+        joint, closing = stack.pop()
+        tabs = "\t" * min(depth[joint], MAX_INDENT_DEPTH)
+        if closing:
+            if not children[joint]:
+                site = np.zeros(3)
+                if skeleton.names[joint] in end_sites:
+                    site = np.asarray(end_sites[skeleton.names[joint]], dtype=np.float64).reshape(3)
+                text.write(f"{tabs}\tEnd Site\n{tabs}\t{{\n{tabs}\t\tOFFSET {_format_vector(site)}\n"
+                           f"{tabs}\t}}\n")
+            text.write(f"{tabs}}}\n")
+            continue
         order.append(joint)
         keyword = "ROOT" if joint == 0 else "JOINT"
         text.write(f"{tabs}{keyword} {skeleton.names[joint]}\n{tabs}{{\n")
         text.write(f"{tabs}\tOFFSET {_format_vector(skeleton.offsets[joint])}\n")
         channels = _WRITE_ROOT_CHANNELS if joint == 0 else _WRITE_JOINT_CHANNELS
         text.write(f"{tabs}\tCHANNELS {len(channels.split())} {channels}\n")
-        for child in children[joint]:
-            emit(child, depth + 1)
-        if not children[joint]:
-            site = np.zeros(3)
-            if skeleton.names[joint] in end_sites:
-                site = np.asarray(end_sites[skeleton.names[joint]], dtype=np.float64).reshape(3)
-            text.write(f"{tabs}\tEnd Site\n{tabs}\t{{\n{tabs}\t\tOFFSET {_format_vector(site)}\n"
-                       f"{tabs}\t}}\n")
-        text.write(f"{tabs}}}\n")
-
-    emit(0, 0)
+        stack.append((joint, True))
+        stack.extend((child, False) for child in reversed(children[joint]))
 
     aa = motion.rotations[:, order]  # (T, J, 3) in file order
     if skeleton.row_vector:
@@ -246,6 +260,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
                               line=first + 1)
 
     names: list[str] = []
+    index_of: dict[str, int] = {}  # name -> joint, for the duplicate check
     parents: list[int] = []
     offsets: list[np.ndarray | None] = []
     channels: list[tuple[str, ...]] = []
@@ -280,10 +295,11 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             name = " ".join(name_parts)
             if not name:
                 raise MotionFileError(path, f"{tok} without a name", line=line)
-            if name in names:
+            if name in index_of:
                 raise MotionFileError(path, f"joint name {name!r} appears twice (first at joint "
-                                      f"{names.index(name)})", line=line)
+                                      f"{index_of[name]})", line=line)
             parents.append(stack[-1].joint if stack else -1)
+            index_of[name] = len(names)
             names.append(name)
             offsets.append(None)
             channels.append(())
@@ -304,14 +320,14 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             if len(values) < 3 or any(v[1] != line for v in values):
                 raise MotionFileError(path, f"OFFSET needs 3 numbers on its line, found "
                                       f"{lines[line - 1].strip()!r}", line=line)
-            stack[-1].offset = _floats(path, [v[0] for v in values], line, "OFFSET")
+            stack[-1].offset = _floats(path, [v[0] for v in values], line, "OFFSET", MAX_LENGTH)
             k += 4
         elif key == "CHANNELS":
             if not stack or stack[-1].joint < 0:
                 raise MotionFileError(path, "CHANNELS outside a joint's block (End Sites have none)",
                                       line=line)
             count_tok = tokens[k + 1][0] if k + 1 < len(tokens) else ""
-            if not count_tok.isdigit():
+            if _whole_number(count_tok) is None:
                 raise MotionFileError(path, f"CHANNELS must be followed by the number of channels, "
                                       f"found {count_tok!r}", line=line)
             count = int(count_tok)
@@ -366,7 +382,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
     return hierarchy, motion_index
 
 
-def _floats(path: Path, tokens: list[str], line: int, what: str) -> np.ndarray:
+def _floats(path: Path, tokens: list[str], line: int, what: str, bound: float) -> np.ndarray:
     try:
         values = np.array([float(t) for t in tokens])
     except ValueError:
@@ -375,7 +391,23 @@ def _floats(path: Path, tokens: list[str], line: int, what: str) -> np.ndarray:
     if not np.isfinite(values).all():
         raise MotionFileError(path, f"{what} values must be finite, found {' '.join(tokens)!r}",
                               line=line)
+    if not (np.abs(values) <= bound).all():
+        raise MotionFileError(path, f"{what} values must lie within +-{bound:g} (MAX_LENGTH), found "
+                              f"{' '.join(tokens)!r}", line=line)
     return values
+
+
+# More digits than any real count (a frame count of 10^18 would be 10^18 lines); also keeps int()
+# clear of Python's 4300-digit limit on parsing integers.
+_MAX_COUNT_DIGITS = 18
+
+
+def _whole_number(token: str) -> int | None:
+    """`token` as a non-negative integer written in ASCII digits, or None (isdigit() alone also
+    accepts '²', which int() refuses)."""
+    if token.isascii() and token.isdigit() and len(token) <= _MAX_COUNT_DIGITS:
+        return int(token)
+    return None
 
 
 def _parse_motion_header(path: Path, lines: list[str], motion_index: int) -> tuple[int, float, int]:
@@ -391,10 +423,10 @@ def _parse_motion_header(path: Path, lines: list[str], motion_index: int) -> tup
     if frames_match is None:
         raise MotionFileError(path, f"expected 'Frames: N' after MOTION, found "
                               f"{lines[header[0]].strip()[:60]!r}", line=header[0] + 1)
-    if not frames_match.group(1).isdigit():
+    num_frames = _whole_number(frames_match.group(1))
+    if num_frames is None:
         raise MotionFileError(path, f"the frame count must be a whole number, found "
                               f"{frames_match.group(1)!r}", line=header[0] + 1)
-    num_frames = int(frames_match.group(1))
     if num_frames == 0:
         raise MotionFileError(path, "Frames: 0 - the file holds no motion", line=header[0] + 1)
     time_match = _FRAME_TIME.match(lines[header[1]])
@@ -407,6 +439,10 @@ def _parse_motion_header(path: Path, lines: list[str], motion_index: int) -> tup
         frame_time = float("nan")
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise MotionFileError(path, f"Frame Time must be a positive number of seconds, found "
+                              f"{time_match.group(1)!r}", line=header[1] + 1)
+    if not 1.0 / MAX_FPS <= frame_time <= 1.0 / MIN_FPS:
+        raise MotionFileError(path, f"Frame Time must lie between {1.0 / MAX_FPS:g} and "
+                              f"{1.0 / MIN_FPS:g} s (a frame rate of {MIN_FPS:g} to {MAX_FPS:g} fps), found "
                               f"{time_match.group(1)!r}", line=header[1] + 1)
     return num_frames, frame_time, header[1] + 1
 
@@ -425,9 +461,17 @@ def _parse_values(path: Path, lines: list[str], data_start: int, num_frames: int
             values = np.loadtxt(data, dtype=np.float64, comments=None, ndmin=2)
     except ValueError:
         pass  # a ragged or non-numeric block: the scan below says where
-    if values is None or values.shape != (num_frames, num_channels) or not np.isfinite(values).all():
+    if (values is None or values.shape != (num_frames, num_channels)
+            or not (np.abs(values) <= _channel_bounds(hierarchy)).all()):  # NaN compares False
         _explain_bad_values(path, lines, data_start, num_frames, hierarchy)
     return values
+
+
+def _channel_bounds(hierarchy: BvhHierarchy) -> np.ndarray:
+    """(C,) the largest |value| of each channel: MAX_LENGTH for positions, MAX_ROTATION_DEGREES
+    for rotations."""
+    return np.array([MAX_LENGTH if chan in _POSITION_AXIS else MAX_ROTATION_DEGREES
+                     for chans in hierarchy.channels for chan in chans])
 
 
 def _explain_bad_values(path: Path, lines: list[str], data_start: int, num_frames: int,
@@ -435,6 +479,7 @@ def _explain_bad_values(path: Path, lines: list[str], data_start: int, num_frame
     """Find the first problem in the MOTION block, line by line, and raise it."""
     labels = [f"{name} {chan}" for name, chans in zip(hierarchy.names, hierarchy.channels)
               for chan in chans]  # (C,) what each column is, for messages
+    bounds = _channel_bounds(hierarchy)  # (C,)
     frame = 0
     for i in range(data_start, len(lines)):
         row = lines[i].split()
@@ -453,6 +498,11 @@ def _explain_bad_values(path: Path, lines: list[str], data_start: int, num_frame
             if not np.isfinite(value):
                 raise MotionFileError(path, f"value {tok!r} in frame {frame} is not finite "
                                       f"(channel {c + 1}: {labels[c]})", line=i + 1)
+            if abs(value) > bounds[c]:
+                unit, name = (("units", "MAX_LENGTH") if labels[c].endswith("position")
+                              else ("degrees", "MAX_ROTATION"))
+                raise MotionFileError(path, f"value {tok!r} in frame {frame} is beyond +-{bounds[c]:g} "
+                                      f"{unit} ({name}; channel {c + 1}: {labels[c]})", line=i + 1)
     frames_line = next(i for i in range(data_start - 1, -1, -1) if _FRAMES.match(lines[i])) + 1
     if frame != num_frames:
         raise MotionFileError(path, f"'Frames: {num_frames}' but {frame} frame rows follow",
