@@ -215,6 +215,14 @@ def test_bones_in_any_line_order_and_zero_dof_bones_listed(tmp_path: Path) -> No
     np.testing.assert_allclose(motion.rotations[0, 3], 0.0)
 
 
+@pytest.mark.parametrize("fps", [0.0, -120.0, float("nan"), 1e-300, 1e300])
+def test_implausible_fps_option_is_a_motion_file_error(tmp_path: Path, fps: float) -> None:
+    amc = make_files(tmp_path, random_frames(2))
+    with pytest.raises(MotionFileError, match=r"07_03\.amc: the fps asked for \(AMC files do not store "
+                                              r"one\): frame rate must"):
+        asfamc.read(amc, fps=fps)
+
+
 def test_fps_option_and_registry(tmp_path: Path) -> None:
     amc = make_files(tmp_path, random_frames(2))
     assert asfamc.read(amc, fps=60).fps == 60.0
@@ -277,6 +285,15 @@ BAD_AMC: dict[str, tuple[str, str, int | None]] = {
     "frames out of sequence": (":DEGREES\n1\n" + GOOD_FRAME + "3\n" + GOOD_FRAME,
                                "frame 3 follows frame 1", 7),
     "header after frames": (":DEGREES\n1\n" + GOOD_FRAME + ":RADIANS\n", "header keyword :RADIANS", 7),
+    "huge angle": (":DEGREES\n1\n" + GOOD_FRAME.replace("4 5", "4 1e300"),
+                   "rx value '1e300' is beyond +-57295.8 (MAX_ROTATION) for lower", 5),
+    "huge angle in radians": (":RADIANS\n1\n" + GOOD_FRAME.replace("6 7 8", "6 7 -2e3"),
+                              "rz value '-2e3' is beyond +-1000 (MAX_ROTATION) for twisted", 6),
+    "huge translation": (":DEGREES\n1\n" + GOOD_FRAME.replace("root 0 0 0", "root 0 1e8 0"),
+                         "ty value '1e8' is beyond +-1e+07 (MAX_LENGTH) for root", 3),
+    # '²'.isdigit() is True but int('²') raises: it is a bone name here, not a frame number
+    "superscript frame number": (":DEGREES\n1\n" + GOOD_FRAME + "\u00b2\n" + GOOD_FRAME,
+                                 "unknown bone '\u00b2'", 7),
 }
 
 
@@ -318,6 +335,16 @@ BAD_ASF: dict[str, tuple[str, str, int | str | None]] = {
                        "TQ"),
     "bad angle unit": (ASF.replace("angle deg", "angle grad"), "`angle` must be deg or rad", "grad"),
     "duplicate bone": (ASF.replace("name fixed", "name upper"), "'upper' is defined twice", None),
+    "huge length": (ASF.replace("length 1.5", "length 1e300"), "`length` must lie within +-1e+07",
+                    "length 1e300"),
+    "huge direction": (ASF.replace("direction 1 0 0", "direction 1e200 0 0"),
+                       "`direction` must lie within +-1e+07", "1e200"),
+    # each within the bound, the product is not: the skeleton's check names the joint
+    "offset beyond the bound": (ASF.replace("direction 0 1 0", "direction 0 9e6 0").replace(
+        "length 2\n", "length 9e6\n"), "joint 2 (lower) has offset [0.0, 81000000000000.0, 0.0]; "
+        "offsets must be within +-1e+07", None),
+    "huge axis angle": (ASF.replace("axis 10 -20 45 XYZ", "axis 10 -20 1e300 XYZ"),
+                        "`axis` must lie within", "1e300"),
 }
 
 

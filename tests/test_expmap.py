@@ -48,6 +48,14 @@ def test_layouts_return_the_numbers_in_the_file(tmp_path, columns, joints, fps, 
     assert motion.source == str(tmp_path / "clip.txt")
 
 
+@pytest.mark.parametrize("fps", [0.0, float("nan"), float("inf"), 1e-300, 1e300])
+def test_implausible_fps_option_is_a_motion_file_error(tmp_path, fps):
+    path = write_table(tmp_path / "clip.txt", random_table(3, CMU_COLUMNS))
+    with pytest.raises(MotionFileError, match=r"clip\.txt: the fps asked for \(exp-map files do not "
+                                              r"store one\): frame rate must"):
+        expmap.read(path, fps=fps)
+
+
 def test_fps_option_overrides_the_default(tmp_path):
     path = write_table(tmp_path / "clip.txt", random_table(3, CMU_COLUMNS))
     assert expmap.read(path, fps=60).fps == 60.0
@@ -120,7 +128,15 @@ def bad_files() -> list[tuple[str, str, int | None, str]]:
     inf[4] = ",".join(["0.5"] * 10 + ["-inf"] + ["0.5"] * (CMU_COLUMNS - 11))
     after_blank = rows[:2] + [""] + rows[2:]
     after_blank[4] = after_blank[4].replace("0.5", "x", 1)
+    huge_rotation = rows.copy()  # column 8: joint 1, axis y
+    huge_rotation[2] = ",".join(["0.5"] * 7 + ["1e300"] + ["0.5"] * (CMU_COLUMNS - 8))
+    huge_position = rows[:1] + [""] + rows[1:]
+    huge_position[3] = "0.5,-3e7," + huge_position[3][8:]
     return [
+        ("huge_rotation", "\n".join(huge_rotation), 3,
+         "column 8 is 1e+300, beyond +-1000 for an exp-map value in radians (MAX_ROTATION)"),
+        ("huge_position", "\n".join(huge_position), 4,
+         "column 2 is -3e+07, beyond +-1e+07 for a root position (MAX_LENGTH)"),
         ("empty", "", None, "empty"),
         ("blank", "\n  \n", None, "empty"),
         ("short_row", "\n".join(short), 3, "116 columns"),

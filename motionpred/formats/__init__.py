@@ -10,13 +10,11 @@ from __future__ import annotations
 import contextlib
 import importlib
 import os
-import zipfile
 from pathlib import Path
 from typing import Iterator
 
-import numpy as np
-
 from motionpred.errors import MotionFileError, MotionpredError
+from motionpred.formats._npz_archive import NpzArchive
 from motionpred.motion import Motion
 
 # format name -> module implementing it
@@ -59,18 +57,23 @@ def file_errors(path: str | os.PathLike) -> Iterator[None]:
         raise MotionFileError(path, problem) from None
 
 
-def open_npz(path: str | os.PathLike) -> np.lib.npyio.NpzFile:
-    """np.load of an .npz archive without pickle, with errors that name the file."""
-    path = Path(path)
-    try:
-        npz = np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, ValueError, EOFError) as err:
-        raise MotionFileError(path, f"not an .npz (zip) archive ({err})") from None
-    except OSError as err:
-        raise MotionFileError(path, f"cannot read file ({err.strerror or err})") from None
-    if not isinstance(npz, np.lib.npyio.NpzFile):
-        raise MotionFileError(path, "a single .npy array, not an .npz archive of named arrays")
-    return npz
+# More digits than any real count (10^18 frames would be 10^18 lines); it also keeps int() clear of
+# Python's 4300-digit limit on parsing integers.
+MAX_COUNT_DIGITS = 18
+
+
+def whole_number(token: str) -> int | None:
+    """`token` as a non-negative integer written in ASCII digits, or None. (str.isdigit() alone
+    also accepts '²', which int() refuses, and int() of 5000 digits raises.)"""
+    if token.isascii() and token.isdigit() and len(token) <= MAX_COUNT_DIGITS:
+        return int(token)
+    return None
+
+
+def open_npz(path: str | os.PathLike) -> NpzArchive:
+    """An .npz archive opened without pickle, whose arrays are read only after their headers are
+    checked against the bytes really stored (see `_npz_archive`); errors name the file and key."""
+    return NpzArchive(path)
 
 
 def detect_format(path: str | os.PathLike) -> str:

@@ -22,16 +22,16 @@ with a clear error rather than unpickled.
 
 from __future__ import annotations
 
-import math
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from motionpred.errors import MotionFileError
-from motionpred.formats import open_npz, skeletons
-from motionpred.motion import Motion
+from motionpred.formats import file_errors, open_npz, skeletons
+from motionpred.formats._npz_archive import NpzArchive
+from motionpred.motion import MAX_ROTATION, Motion, first_out_of_bounds, fps_problem, out_of_bounds_problem
+from motionpred.skeleton import MAX_LENGTH
 
 AXIS_ANGLE = 3  # values per joint in `poses`
 FRAMERATE_KEYS = ("mocap_framerate", "mocap_frame_rate")  # older / newer AMASS releases
@@ -68,7 +68,7 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
     if poses.ndim != 2 or poses.shape[1] not in POSE_LAYOUTS:
         expected = ", ".join(f"(N, {n}) {model}" for n, (model, _, _) in POSE_LAYOUTS.items())
         raise MotionFileError(path, f"shape {poses.shape}; expected {expected}", key="poses")
-    _check_finite(path, "poses", poses)
+    _check_bounded(path, "poses", poses, MAX_ROTATION, "rad (MAX_ROTATION)")
     num_frames = poses.shape[0]
     if num_frames == 0:
         raise MotionFileError(path, "no frames (shape (0, ...))", key="poses")
@@ -84,14 +84,15 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
         if trans.shape != (num_frames, 3):
             raise MotionFileError(path, f"shape {trans.shape}; expected ({num_frames}, 3) to match "
                                   f"the {num_frames} frames of 'poses'", key="trans")
-        _check_finite(path, "trans", trans)
+        _check_bounded(path, "trans", trans, MAX_LENGTH, "m (MAX_LENGTH)")
 
     if fps is None:
         fps = frame_rate
-    elif not (math.isfinite(float(fps)) and float(fps) > 0):
-        raise MotionFileError(path, f"fps must be a positive number, got {fps!r}")
-    return Motion(rotations=rotations, fps=float(fps), skeleton=skeletons.smpl_skeleton(up_axis="z"),
-                  root_translation=trans, source=str(path))
+    elif fps_problem(fps) is not None:
+        raise MotionFileError(path, f"the fps asked for: {fps_problem(fps)}")
+    with file_errors(path):
+        return Motion(rotations=rotations, fps=float(fps), skeleton=skeletons.smpl_skeleton(up_axis="z"),
+                      root_translation=trans, source=str(path))
 
 
 def read_gender(path: str | os.PathLike) -> str | None:
@@ -111,40 +112,33 @@ def read_gender(path: str | os.PathLike) -> str | None:
     return item.decode("utf-8", errors="replace") if isinstance(item, bytes) else str(item)
 
 
-def _array(npz: np.lib.npyio.NpzFile, path: Path, key: str) -> np.ndarray:
-    """One array of the archive; keys that need pickle, or are not numbers/strings, raise."""
-    try:
-        value = npz[key]
-    except ValueError as err:
-        if "pickle" in str(err):
-            raise MotionFileError(path, "stored as pickled Python objects; motionpred reads .npz files "
-                                  "without pickle (allow_pickle=False), re-save it as a plain numeric "
-                                  "or string array", key=key) from None
-        raise MotionFileError(path, f"unreadable array ({err})", key=key) from None
-    except (zipfile.BadZipFile, OSError, EOFError) as err:
-        raise MotionFileError(path, f"unreadable array ({err})", key=key) from None
+def _array(npz: NpzArchive, path: Path, key: str) -> np.ndarray:
+    """One array of the archive; keys that are not numbers (but `gender`, a string) raise."""
+    value = npz[key]
     if key not in ("gender",) and value.dtype.kind not in "fiub":
         raise MotionFileError(path, f"expected numbers, found dtype {value.dtype}", key=key)
     return value.astype(np.float64) if value.dtype.kind in "fiub" else value
 
 
-def _frame_rate(npz: np.lib.npyio.NpzFile, path: Path, keys: set[str]) -> float:
+def _frame_rate(npz: NpzArchive, path: Path, keys: set[str]) -> float:
     for key in FRAMERATE_KEYS:
         if key in keys:
             value = _array(npz, path, key)
             if value.size != 1:
                 raise MotionFileError(path, f"expected one number, found shape {value.shape}", key=key)
             rate = float(value.reshape(()))
-            if not (math.isfinite(rate) and rate > 0):
-                raise MotionFileError(path, f"frame rate must be positive, found {rate}", key=key)
+            problem = fps_problem(rate)
+            if problem is not None:
+                raise MotionFileError(path, problem, key=key)
             return rate
     raise MotionFileError(path, f"no frame rate: neither of {', '.join(FRAMERATE_KEYS)} is present "
                           f"(pass fps=... to read it anyway); keys found: {sorted(keys)}",
                           key=FRAMERATE_KEYS[0])
 
 
-def _check_finite(path: Path, key: str, values: np.ndarray) -> None:
-    finite = np.isfinite(values)
-    if not finite.all():
-        index = tuple(int(i) for i in np.argwhere(~finite)[0])
-        raise MotionFileError(path, f"{values[index]} at index {index}; values must be finite", key=key)
+def _check_bounded(path: Path, key: str, values: np.ndarray, bound: float, unit: str) -> None:
+    bad = first_out_of_bounds(values, bound)
+    if bad is not None:
+        index, value = bad
+        raise MotionFileError(path, out_of_bounds_problem("values", f"index {index}", value, bound, unit),
+                              key=key)

@@ -47,9 +47,10 @@ from pathlib import Path
 import numpy as np
 
 from motionpred.errors import MotionFileError
-from motionpred.formats.bvh import intrinsic_euler_to_quat, quat_to_aa
-from motionpred.motion import Motion
-from motionpred.skeleton import Skeleton
+from motionpred.formats import file_errors, whole_number
+from motionpred.formats.bvh import MAX_ROTATION_DEGREES, intrinsic_euler_to_quat, quat_to_aa
+from motionpred.motion import MAX_ROTATION, Motion, fps_problem
+from motionpred.skeleton import MAX_LENGTH, Skeleton
 
 CMU_FPS = 120.0  # every CMU AMC file; AMC itself does not record a frame rate
 
@@ -100,8 +101,13 @@ def read(path: str | os.PathLike, asf: str | os.PathLike | None = None,
     the line and the problem.
     """
     path = Path(path)
+    problem = fps_problem(fps)
+    if problem is not None:
+        raise MotionFileError(path, f"the fps asked for (AMC files do not store one): {problem}")
     asf_path = Path(asf) if asf is not None else find_asf(path)
     skel = read_asf(asf_path)
+    with file_errors(asf_path):
+        skeleton = skel.skeleton()
     values, in_degrees = _parse_amc(path, skel)  # (T, D)
     local = _local_quats(values, in_degrees, skel)  # (T, J, 4)
     aa = quat_to_aa(local)  # (T, J, 3)
@@ -113,8 +119,9 @@ def read(path: str | os.PathLike, asf: str | os.PathLike | None = None,
         for column, dof in enumerate(root_dofs):
             if dof.startswith("t"):
                 translation[:, _AXIS_LETTERS.index(dof[1])] = values[:, column]
-    return Motion(rotations=aa, fps=fps, skeleton=skel.skeleton(), root_translation=translation,
-                  source=str(path))
+    with file_errors(path):
+        return Motion(rotations=aa, fps=fps, skeleton=skeleton, root_translation=translation,
+                      source=str(path))
 
 
 def find_asf(amc_path: str | os.PathLike) -> Path:
@@ -168,7 +175,7 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
                     raise MotionFileError(path, f"`angle` must be deg or rad, found {unit!r}", line=line)
                 units["angle"] = unit
             elif head == "length":
-                units["length"] = _numbers(path, tokens[1:], 1, line, "length")[0]
+                units["length"] = _numbers(path, tokens[1:], 1, line, "length", MAX_LENGTH)[0]
         elif section == ":root":
             if head == "order":
                 root_order = tuple(t.lower() for t in tokens[1:])
@@ -180,9 +187,10 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
             elif head == "axis":
                 root_axis = _axis_order(path, tokens[1] if len(tokens) > 1 else "", line)
             elif head == "position":
-                root_position = _numbers(path, tokens[1:], 3, line, "position")
+                root_position = _numbers(path, tokens[1:], 3, line, "position", MAX_LENGTH)
             elif head == "orientation":
-                root_orientation = _numbers(path, tokens[1:], 3, line, "orientation")
+                root_orientation = _numbers(path, tokens[1:], 3, line, "orientation",
+                                            MAX_ROTATION_DEGREES)
         elif section == ":bonedata":
             if head == "begin":
                 if bone is not None:
@@ -202,14 +210,14 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
             elif head == "name":
                 bone.name = tokens[1] if len(tokens) > 1 else ""
             elif head == "direction":
-                bone.direction = _numbers(path, tokens[1:], 3, line, "direction")
+                bone.direction = _numbers(path, tokens[1:], 3, line, "direction", MAX_LENGTH)
             elif head == "length":
-                bone.length = float(_numbers(path, tokens[1:], 1, line, "length")[0])
+                bone.length = float(_numbers(path, tokens[1:], 1, line, "length", MAX_LENGTH)[0])
             elif head == "axis":
                 if len(tokens) != 5:
                     raise MotionFileError(path, "`axis` needs three angles and an order such as XYZ, "
                                           f"found {' '.join(tokens[1:])!r}", line=line)
-                bone.axis_angles = _numbers(path, tokens[1:4], 3, line, "axis")
+                bone.axis_angles = _numbers(path, tokens[1:4], 3, line, "axis", MAX_ROTATION_DEGREES)
                 bone.axis_order = _axis_order(path, tokens[4], line)
             elif head == "dof":
                 dofs = tuple(t.lower() for t in tokens[1:])
@@ -329,13 +337,19 @@ def _is_number(token: str) -> bool:
     return True
 
 
-def _numbers(path: Path, tokens: list[str], count: int, line: int, what: str) -> np.ndarray:
+def _numbers(path: Path, tokens: list[str], count: int, line: int, what: str,
+             bound: float) -> np.ndarray:
+    """`count` numbers, finite and within +-`bound` (MAX_LENGTH for lengths; for ASF angles, whose
+    unit may be declared after them, MAX_ROTATION in degrees, the looser of the two units)."""
     if len(tokens) != count or not all(_is_number(t) for t in tokens):
         raise MotionFileError(path, f"`{what}` needs {count} number(s), found {' '.join(tokens)!r}",
                               line=line)
     values = np.array([float(t) for t in tokens])
     if not np.isfinite(values).all():
         raise MotionFileError(path, f"`{what}` must be finite, found {' '.join(tokens)!r}", line=line)
+    if not (np.abs(values) <= bound).all():
+        raise MotionFileError(path, f"`{what}` must lie within +-{bound:g}, found {' '.join(tokens)!r}",
+                              line=line)
     return values
 
 
@@ -427,8 +441,8 @@ def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
         if not parts:
             continue
         head = parts[0]
-        if len(parts) == 1 and head.isdigit():
-            number = int(head)
+        number = whole_number(head) if len(parts) == 1 else None
+        if number is not None:
             if frame_number is not None:
                 finish_frame()
                 if number != frame_number + 1:
@@ -477,21 +491,29 @@ def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
         values = np.array(flat, dtype=np.float64).reshape(num_frames, columns)
     except ValueError:
         values = None
-    if values is None or not np.isfinite(values).all():
-        _explain_bad_value(path, flat, values, value_lines, expected, slot_names)
+    dof_names = [dof for dofs in slot_dofs for dof in dofs]  # (D,) what each column is
+    rotation_bound = MAX_ROTATION_DEGREES if in_degrees else MAX_ROTATION
+    bounds = np.array([rotation_bound if dof in _ROTATION_DOFS else MAX_LENGTH
+                       for dof in dof_names])  # (D,)
+    if values is None or not (np.abs(values) <= bounds).all():  # NaN compares False
+        _explain_bad_value(path, flat, values, value_lines, expected, slot_names, dof_names, bounds)
     return values, in_degrees
 
 
 def _explain_bad_value(path: Path, flat: list[str], values: np.ndarray | None,
-                       value_lines: list[list[int]], expected: list[int], slot_names: list[str]) -> None:
-    """Find the first non-numeric or non-finite AMC value and raise, naming its line."""
+                       value_lines: list[list[int]], expected: list[int], slot_names: list[str],
+                       dof_names: list[str], bounds: np.ndarray) -> None:
+    """Find the first non-numeric, non-finite or out-of-bounds AMC value and raise, naming its line."""
     columns = sum(expected)
     if values is None:
         index = next(k for k, tok in enumerate(flat) if not _is_number(tok))
         problem = f"non-numeric value {flat[index]!r}"
     else:
-        index = int(np.flatnonzero(~np.isfinite(values.reshape(-1)))[0])
-        problem = f"value {flat[index]!r} is not finite"
+        index = int(np.argmax(~(np.abs(values) <= bounds).reshape(-1)))  # the first bad one
+        dof = dof_names[index % columns]
+        limit = "MAX_ROTATION" if dof in _ROTATION_DOFS else "MAX_LENGTH"
+        problem = (f"value {flat[index]!r} is not finite" if not np.isfinite(values.reshape(-1)[index])
+                   else f"{dof} value {flat[index]!r} is beyond +-{bounds[index % columns]:g} ({limit})")
     frame, column = divmod(index, columns)
     slot = int(np.searchsorted(np.cumsum(expected), column, side="right"))
     raise MotionFileError(path, f"{problem} for {slot_names[slot]}", line=value_lines[frame][slot])

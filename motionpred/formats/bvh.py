@@ -47,7 +47,7 @@ from scipy.spatial.transform import Rotation
 
 from motionpred._io import atomic_path
 from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.formats import file_errors
+from motionpred.formats import file_errors, whole_number
 from motionpred.motion import MAX_FPS, MAX_ROTATION, MIN_FPS, Motion
 from motionpred.skeleton import MAX_LENGTH, Skeleton
 
@@ -327,7 +327,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
                 raise MotionFileError(path, "CHANNELS outside a joint's block (End Sites have none)",
                                       line=line)
             count_tok = tokens[k + 1][0] if k + 1 < len(tokens) else ""
-            if _whole_number(count_tok) is None:
+            if whole_number(count_tok) is None:
                 raise MotionFileError(path, f"CHANNELS must be followed by the number of channels, "
                                       f"found {count_tok!r}", line=line)
             count = int(count_tok)
@@ -397,19 +397,6 @@ def _floats(path: Path, tokens: list[str], line: int, what: str, bound: float) -
     return values
 
 
-# More digits than any real count (a frame count of 10^18 would be 10^18 lines); also keeps int()
-# clear of Python's 4300-digit limit on parsing integers.
-_MAX_COUNT_DIGITS = 18
-
-
-def _whole_number(token: str) -> int | None:
-    """`token` as a non-negative integer written in ASCII digits, or None (isdigit() alone also
-    accepts '²', which int() refuses)."""
-    if token.isascii() and token.isdigit() and len(token) <= _MAX_COUNT_DIGITS:
-        return int(token)
-    return None
-
-
 def _parse_motion_header(path: Path, lines: list[str], motion_index: int) -> tuple[int, float, int]:
     """`Frames: N` and `Frame Time: dt` after the MOTION line. Returns (N, dt, 0-based index of the
     first data line)."""
@@ -423,7 +410,7 @@ def _parse_motion_header(path: Path, lines: list[str], motion_index: int) -> tup
     if frames_match is None:
         raise MotionFileError(path, f"expected 'Frames: N' after MOTION, found "
                               f"{lines[header[0]].strip()[:60]!r}", line=header[0] + 1)
-    num_frames = _whole_number(frames_match.group(1))
+    num_frames = whole_number(frames_match.group(1))
     if num_frames is None:
         raise MotionFileError(path, f"the frame count must be a whole number, found "
                               f"{frames_match.group(1)!r}", line=header[0] + 1)

@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import builtins
 import importlib
-import math
+import io
 import os
 import pickle
+import pickletools
 from pathlib import Path
 from typing import Any, BinaryIO, Callable
 
@@ -27,14 +28,19 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from motionpred.errors import MotionFileError
-from motionpred.formats import skeletons
-from motionpred.motion import Motion
+from motionpred.formats import file_errors, skeletons
+from motionpred.motion import Motion, fps_problem
 
 DIP_FPS = 60.0
 ROTMAT_VALUES = 9  # a row-major 3x3 matrix per joint
 # |R R^T - I| and |det R - 1| allowed before a matrix is not a rotation: DIP stores float32-era
 # values, whose products are off by ~1e-7; 1e-3 still rejects anything that is not a rotation.
 ROTATION_TOLERANCE = 1e-3
+
+# The deepest nesting of containers a pickle may build. DIP's files are a dict of arrays (depth ~4);
+# hashing a dict key that is a tuple nested ~10^5 deep overflows the C stack inside the unpickler
+# (a crash, not an exception), so `_check_opcodes` refuses such files before unpickling.
+MAX_PICKLE_DEPTH = 1000
 
 # Python 2 pickles name builtins "__builtin__" and some types by their Python 2 names; the
 # default Unpickler.find_class maps them, an overriding one has to do it itself.
@@ -66,14 +72,52 @@ def _numpy_global(names: tuple[str, ...], attribute: str) -> Callable[[], Any]:
     return resolve
 
 
+def _checked_reconstruct(resolve: Callable[[], Any]) -> Callable[[], Any]:
+    """numpy's `_reconstruct(ndarray, (0,), b'b')`, the first step of unpickling an array (its
+    `__setstate__` then fills it from bytes, checking their size). Any other call (another class,
+    or a real shape, which would allocate it from nothing) is refused."""
+    def checked(subtype: Any, shape: Any, dtype: Any) -> Any:
+        if subtype is not _NDARRAY or tuple(shape) not in ((0,), ()):
+            raise pickle.UnpicklingError(f"refusing numpy _reconstruct({subtype!r}, {shape!r}, ...): "
+                                         "a pickled array starts empty")
+        return resolve()(np.ndarray, shape, dtype)
+    return lambda: checked
+
+
+class _NdarrayName:
+    """Stands for `numpy.ndarray` in a pickle: only `_reconstruct` takes it, so a pickle cannot
+    call the class itself (``ndarray((10**10,))`` allocates 80 GB)."""
+
+    def __repr__(self) -> str:
+        return "numpy.ndarray"
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        raise pickle.UnpicklingError("refusing to call numpy.ndarray: a pickled array is made by "
+                                     "_reconstruct and filled from its bytes")
+
+
+_NDARRAY = _NdarrayName()
+
+
+def _from_data(cls: type) -> Callable[..., Any]:
+    """`bytes` / `bytearray` as pickles use them (from a string or bytes); ``bytes(10**10)``, a size,
+    would allocate and zero 10 GB, and is refused."""
+    def make(*args: Any) -> Any:
+        if args and isinstance(args[0], int):
+            raise pickle.UnpicklingError(f"refusing {cls.__name__}({args[0]}): a size, not data")
+        return cls(*args)
+    return make
+
+
 _MULTIARRAY = ("numpy._core.multiarray", "numpy.core.multiarray")
 _NUMERIC = ("numpy._core.numeric", "numpy.core.numeric")
 # (module, name) as written in the pickle -> resolver of the object it may stand for
 _ALLOWED_GLOBALS: dict[tuple[str, str], Callable[[], Any]] = {
-    **{(module, "_reconstruct"): _numpy_global(_MULTIARRAY, "_reconstruct") for module in _MULTIARRAY},
+    **{(module, "_reconstruct"): _checked_reconstruct(_numpy_global(_MULTIARRAY, "_reconstruct"))
+       for module in _MULTIARRAY},
     **{(module, "scalar"): _numpy_global(_MULTIARRAY, "scalar") for module in _MULTIARRAY},
     **{(module, "_frombuffer"): _numpy_global(_NUMERIC, "_frombuffer") for module in _NUMERIC},
-    ("numpy", "ndarray"): lambda: np.ndarray,
+    ("numpy", "ndarray"): lambda: _NDARRAY,
     ("numpy", "dtype"): lambda: np.dtype,
     ("_codecs", "encode"): lambda: _latin1_encode,
 }
@@ -89,6 +133,8 @@ class _RestrictedUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> Any:
         if module in ("builtins", "__builtin__"):
             name = _PY2_BUILTINS.get(name, name) if module == "__builtin__" else name
+            if name in ("bytes", "bytearray"):
+                return _from_data(getattr(builtins, name))
             if name in _SAFE_BUILTINS:
                 return getattr(builtins, name)
         elif (module, name) in _ALLOWED_GLOBALS:
@@ -103,17 +149,110 @@ class _RestrictedUnpickler(pickle.Unpickler):
 
 def load_pickle(path: str | os.PathLike) -> Any:
     """Unpickle `path` with the restricted unpickler; anything but numpy arrays and plain types
-    (and any malformed pickle) raises MotionFileError."""
+    (and any malformed pickle) raises MotionFileError.
+
+    The file is read whole and its opcodes checked first (`_check_opcodes`), so what unpickling
+    allocates is bounded by the file's size, whatever lengths and indices the file claims.
+    """
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            return _RestrictedUnpickler(f, path).load()
-    except MotionFileError:
-        raise
+        data = path.read_bytes()
     except OSError as err:
         raise MotionFileError(path, f"cannot read file ({err.strerror or err})") from None
+    try:
+        _check_opcodes(path, data)
+        return _RestrictedUnpickler(io.BytesIO(data), path).load()
+    except MotionFileError:
+        raise
     except Exception as err:  # a corrupt pickle fails in many ways (EOF, bad opcode, bad args)
-        raise MotionFileError(path, f"not a readable pickle ({type(err).__name__}: {err})") from None
+        raise MotionFileError(path, f"not a readable pickle ({type(err).__name__}: "
+                              f"{_first_line(err)})") from None
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    return (text[0] if text else "")[:200]
+
+
+class _Node:
+    """A value on the simulated stack of `_check_opcodes`: how deeply it nests containers."""
+
+    __slots__ = ("depth",)
+
+    def __init__(self, depth: int):
+        self.depth = depth
+
+
+_MARK = object()  # a MARK on the simulated stack
+_MEMO_PUT = frozenset({"PUT", "BINPUT", "LONG_BINPUT", "MEMOIZE"})
+_MEMO_GET = frozenset({"GET", "BINGET", "LONG_BINGET"})
+# opcodes that change the container below their arguments in place and leave it on the stack
+_IN_PLACE = frozenset({"APPEND", "APPENDS", "SETITEM", "SETITEMS", "ADDITEMS", "BUILD"})
+
+
+def _check_opcodes(path: Path, data: bytes) -> None:
+    """Walk the pickle's opcodes without running them (pickletools), refusing what would make the C
+    unpickler allocate beyond the file's size or overflow its stack.
+
+    pickletools checks that every counted string or bytes has its bytes in the file (the C
+    unpickler allocates the claimed length before reading it). Memo indices must not exceed the
+    number of opcodes so far (the C memo is an array resized to twice the index: LONG_BINPUT
+    0xFFFFFFF0 allocates 64 GB). The stack is simulated to bound the nesting depth (see
+    MAX_PICKLE_DEPTH).
+    """
+    stack: list[Any] = []  # _Node or _MARK
+    memo: dict[int, _Node] = {}
+
+    def malformed(problem: str) -> MotionFileError:
+        return MotionFileError(path, f"not a readable pickle ({problem})")
+
+    for count, (opcode, arg, pos) in enumerate(pickletools.genops(data)):
+        name = opcode.name
+        if name in _MEMO_PUT:
+            index = len(memo) if name == "MEMOIZE" else arg
+            if not stack or stack[-1] is _MARK:
+                raise malformed(f"{name} with nothing to store, at byte {pos}")
+            if index > count:
+                raise malformed(f"{name} to memo index {index} after {count} opcodes, at byte {pos}")
+            memo[index] = stack[-1]
+            continue
+        if name in _MEMO_GET:
+            if arg not in memo:
+                raise malformed(f"{name} of memo index {arg}, which was never stored, at byte {pos}")
+            stack.append(memo[arg])
+            continue
+        if name == "DUP":
+            if not stack:
+                raise malformed(f"DUP on an empty stack, at byte {pos}")
+            stack.append(stack[-1])
+            continue
+        before, after = opcode.stack_before, opcode.stack_after
+        consumed: list[_Node] = []
+        below = len(before)
+        if pickletools.markobject in before:
+            if _MARK not in stack:
+                raise malformed(f"{name} without a MARK, at byte {pos}")
+            mark = len(stack) - 1 - stack[::-1].index(_MARK)
+            consumed = stack[mark + 1:]
+            del stack[mark:]
+            below = before.index(pickletools.markobject)
+        if len(stack) < below or _MARK in stack[len(stack) - below:]:
+            raise malformed(f"{name} on a stack too short for it, at byte {pos}")
+        args = stack[len(stack) - below:] if below else []
+        del stack[len(stack) - below:]
+        if after == [pickletools.markobject]:
+            stack.append(_MARK)
+            continue
+        if not after:
+            continue
+        if name in _IN_PLACE:  # the container (args[0]) now holds the other arguments
+            node = args[0]
+            node.depth = max(node.depth, 1 + max((n.depth for n in args[1:] + consumed), default=0))
+        else:  # a new value made of its arguments (none for a constant)
+            node = _Node(1 + max((n.depth for n in args + consumed), default=0))
+        if node.depth > MAX_PICKLE_DEPTH:
+            raise malformed(f"containers nested more than {MAX_PICKLE_DEPTH} deep, at byte {pos}")
+        stack.append(node)
 
 
 def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
@@ -129,8 +268,9 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
     if "poses" not in data:
         # DIP-IMU's real recordings hold SMPL axis-angle poses under 'gt' instead
         hint = " (a DIP-IMU recording? its 'gt' poses are not this format)" if "gt" in data else ""
-        raise MotionFileError(path, f"no 'poses'{hint}; keys found: {sorted(map(str, data))}",
-                              key="poses")
+        keys = sorted(k if isinstance(k, str) else f"<{type(k).__name__}>" for k in data)
+        raise MotionFileError(path, f"no 'poses'{hint}; keys found: {keys[:20]}"
+                              f"{f' and {len(keys) - 20} more' if len(keys) > 20 else ''}", key="poses")
     try:
         poses = np.asarray(data["poses"])
     except (ValueError, TypeError) as err:
@@ -152,13 +292,15 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
     matrices = poses.reshape(num_frames, num_major, 3, 3)  # (N, 15, 3, 3)
     _check_rotations(path, matrices)
 
-    if fps is not None and not (math.isfinite(float(fps)) and float(fps) > 0):
-        raise MotionFileError(path, f"fps must be a positive number, got {fps!r}")
+    if fps is not None and fps_problem(fps) is not None:
+        raise MotionFileError(path, f"the fps asked for: {fps_problem(fps)}")
     rotations = np.zeros((num_frames, len(skeletons.SMPL_NAMES), 3))  # identity = zero axis-angle
     major = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_rotvec()  # (N * 15, 3)
     rotations[:, list(skeletons.SMPL_MAJOR_JOINTS)] = major.reshape(num_frames, num_major, 3)
-    return Motion(rotations=rotations, fps=DIP_FPS if fps is None else float(fps),
-                  skeleton=skeletons.smpl_skeleton(up_axis="y"), root_translation=None, source=str(path))
+    with file_errors(path):
+        return Motion(rotations=rotations, fps=DIP_FPS if fps is None else float(fps),
+                      skeleton=skeletons.smpl_skeleton(up_axis="y"), root_translation=None,
+                      source=str(path))
 
 
 def _check_rotations(path: Path, matrices: np.ndarray) -> None:

@@ -26,9 +26,9 @@ from typing import Callable, Iterator
 import numpy as np
 
 from motionpred.errors import MotionFileError
-from motionpred.formats import skeletons
-from motionpred.motion import Motion
-from motionpred.skeleton import Skeleton
+from motionpred.formats import file_errors, skeletons
+from motionpred.motion import MAX_ROTATION, Motion, fps_problem
+from motionpred.skeleton import MAX_LENGTH, Skeleton
 
 ROOT_POSITION_COLUMNS = 3  # columns 0-2
 VALUES_PER_JOINT = 3  # one exp-map vector per joint
@@ -73,12 +73,24 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
     if layout is None:
         raise MotionFileError(path, f"{num_columns} columns per line; expected {_expected_columns()}",
                               line=_line_of_row(path, 0))
-    if fps is not None and not (math.isfinite(float(fps)) and float(fps) > 0):
-        raise MotionFileError(path, f"fps must be a positive number, got {fps!r}")
+    if fps is not None and fps_problem(fps) is not None:
+        raise MotionFileError(path, f"the fps asked for (exp-map files do not store one): "
+                              f"{fps_problem(fps)}")
+    # (C,) the largest |value| of each column: root position, then exp-map radians
+    bounds = np.full(num_columns, MAX_ROTATION)
+    bounds[:ROOT_POSITION_COLUMNS] = MAX_LENGTH
+    beyond = np.abs(data) > bounds  # (T, C); `_parse` refused NaN and Inf
+    if beyond.any():
+        row, col = (int(i) for i in np.unravel_index(np.argmax(beyond), beyond.shape))
+        what = ("a root position (MAX_LENGTH)" if col < ROOT_POSITION_COLUMNS
+                else "an exp-map value in radians (MAX_ROTATION)")
+        raise MotionFileError(path, f"column {col + 1} is {data[row, col]:g}, beyond +-{bounds[col]:g} "
+                              f"for {what}", line=_line_of_row(path, row))
     rotations = data[:, ROOT_POSITION_COLUMNS:].reshape(num_frames, layout.num_joints, VALUES_PER_JOINT)
-    return Motion(rotations=rotations, fps=layout.default_fps if fps is None else float(fps),
-                  skeleton=layout.skeleton(), root_translation=data[:, :ROOT_POSITION_COLUMNS].copy(),
-                  source=str(path))
+    with file_errors(path):
+        return Motion(rotations=rotations, fps=layout.default_fps if fps is None else float(fps),
+                      skeleton=layout.skeleton(),
+                      root_translation=data[:, :ROOT_POSITION_COLUMNS].copy(), source=str(path))
 
 
 def _parse(path: Path) -> np.ndarray:

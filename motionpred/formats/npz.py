@@ -25,15 +25,14 @@ The clip's `source` is not stored: a read clip's source is the file it was read 
 from __future__ import annotations
 
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from motionpred._io import atomic_path
-from motionpred.formats import open_npz
-from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.motion import Motion
+from motionpred.errors import MotionFileError
+from motionpred.formats import file_errors, open_npz
+from motionpred.motion import Motion, fps_problem
 from motionpred.skeleton import Skeleton
 
 VERSION = 1
@@ -70,7 +69,7 @@ def read(path: str | os.PathLike) -> Motion:
             if key not in keys:
                 raise MotionFileError(path, f"missing; a motionpred .npz holds {', '.join(REQUIRED_KEYS)} "
                                       f"(keys found: {sorted(keys)})", key=key)
-        values = {key: _load(npz, path, key) for key in keys}
+        values = {key: npz[key] for key in keys}
 
     version = int(_scalar(path, values, "version", "iu", VERSION))
     if version > VERSION:
@@ -100,29 +99,18 @@ def read(path: str | os.PathLike) -> Motion:
             raise MotionFileError(path, f"shape {trans.shape}; expected ({num_frames}, 3), or (0, 3) "
                                   "for none", key="root_translation")
     fps = float(_scalar(path, values, "fps", "fiu", None))
+    problem = fps_problem(fps)
+    if problem is not None:
+        raise MotionFileError(path, problem, key="fps")
     units = str(_scalar(path, values, "units", "US", "")) or None
     up_axis = str(_scalar(path, values, "up_axis", "US", "y"))
     row_vector = bool(_scalar(path, values, "row_vector", "b", False))
 
-    try:
+    with file_errors(path):
         skeleton = Skeleton(names=[_text(n) for n in names.tolist()], parents=parents, offsets=offsets,
                             units=units, up_axis=up_axis, row_vector=row_vector)
         return Motion(rotations=rotations, fps=fps, skeleton=skeleton, root_translation=trans,
                       source=str(path))
-    except MotionpredError as err:
-        raise MotionFileError(path, str(err)) from None
-
-
-def _load(npz: np.lib.npyio.NpzFile, path: Path, key: str) -> np.ndarray:
-    try:
-        return npz[key]
-    except ValueError as err:
-        if "pickle" in str(err):
-            raise MotionFileError(path, "stored as pickled Python objects; a motionpred .npz holds only "
-                                  "plain arrays (it is read with allow_pickle=False)", key=key) from None
-        raise MotionFileError(path, f"unreadable array ({err})", key=key) from None
-    except (zipfile.BadZipFile, OSError, EOFError) as err:
-        raise MotionFileError(path, f"unreadable array ({err})", key=key) from None
 
 
 def _numbers(path: Path, values: dict[str, np.ndarray], key: str) -> np.ndarray:
