@@ -35,16 +35,18 @@ MAX_RESAMPLED_VALUES = 2 ** 28
 
 
 def fps_problem(fps: float) -> str | None:
-    """What is wrong with `fps` as a frame rate (not a number, not finite, outside
+    """What is wrong with `fps` as a frame rate (not a number, not finite, not positive, outside
     [MIN_FPS, MAX_FPS]), or None when it is plausible. Readers raise it naming the file and key."""
     try:
         fps = float(fps)
     except (TypeError, ValueError, OverflowError):
-        return f"frame rate {fps!r} is not a number"
+        return f"frame rate must be a number, got {fps!r}"
     if not math.isfinite(fps):
-        return f"frame rate {fps} is not a finite number of frames per second"
+        return f"frame rate must be a finite number, got {fps}"
+    if fps <= 0:
+        return f"frame rate must be positive, got {fps:g} fps"
     if not MIN_FPS <= fps <= MAX_FPS:
-        return f"frame rate {fps:g} fps is outside the plausible range {MIN_FPS:g} to {MAX_FPS:g} fps"
+        return f"frame rate must lie between {MIN_FPS:g} and {MAX_FPS:g} fps, got {fps:g} fps"
     return None
 
 

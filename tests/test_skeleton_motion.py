@@ -180,11 +180,11 @@ def test_motion_refuses_implausible_fps(fps):
 
 
 @pytest.mark.parametrize("fps, problem", [
-    (float("nan"), "the target frame rate nan is not a finite number"),
-    (0.0, "the target frame rate 0 fps is outside the plausible range 0.001 to 100000 fps"),
-    (-60.0, "the target frame rate -60 fps is outside"),
-    (float("inf"), "the target frame rate inf is not a finite number"),
-    (1e9, "the target frame rate 1e+09 fps is outside"),
+    (float("nan"), "the target frame rate must be a finite number, got nan"),
+    (0.0, "the target frame rate must be positive, got 0 fps"),
+    (-60.0, "the target frame rate must be positive, got -60 fps"),
+    (float("inf"), "the target frame rate must be a finite number, got inf"),
+    (1e9, "the target frame rate must lie between 0.001 and 100000 fps, got 1e+09 fps"),
 ])
 def test_resample_refuses_bad_target_fps(fps, problem):
     clip = smooth_clip(50, 60)
