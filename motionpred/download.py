@@ -26,6 +26,7 @@ import hashlib
 import http.client
 import importlib.resources
 import json
+import logging
 import os
 import re
 import time
@@ -52,6 +53,8 @@ __all__ = [
     "load_manifest",
     "verify",
 ]
+
+log = logging.getLogger(__name__)
 
 DATA_ENV = "MOTIONPRED_DATA"  # environment variable naming the root folder
 DEFAULT_ROOT = Path("~/.cache/motionpred")  # used when neither `root` nor $MOTIONPRED_DATA is given
@@ -481,6 +484,20 @@ def _fetch(url: str, dest: Path, entry: FileEntry, man: Manifest, *, timeout: fl
                           f"{_offline_hint(man)}")
 
 
+def _move_aside(path: Path) -> Path | None:
+    """Rename a file that fails its checksum to PATH.mismatch (.mismatch.1, ...), with a warning."""
+    if not (path.exists() or path.is_symlink()):
+        return None
+    aside = path.with_name(path.name + ".mismatch")
+    number = 0
+    while aside.exists() or aside.is_symlink():
+        number += 1
+        aside = path.with_name(f"{path.name}.mismatch.{number}")
+    os.replace(path, aside)
+    log.warning("%s does not match the manifest: kept as %s and downloaded again", path, aside.name)
+    return aside
+
+
 def download(name: str = "cmu", root: str | os.PathLike | None = None, *,
              base_url: str | None = None, progress: bool = True, timeout: float = 30,
              retries: int = 3, manifest: ManifestLike | None = None) -> Path:
@@ -509,8 +526,9 @@ def download(name: str = "cmu", root: str | os.PathLike | None = None, *,
             dest = folder / entry.path
             try:
                 dest.parent.mkdir(parents=True, exist_ok=True)
-                # A wrong file must not keep its final name, even if its download fails below.
-                dest.unlink(missing_ok=True)
+                # A wrong file must not keep its final name, even if its download fails below; it
+                # may be the user's own, so it is moved aside, never deleted.
+                _move_aside(dest)
                 _fetch(man.url(entry, base), dest, entry, man, timeout=timeout, retries=retries,
                        on_bytes=bar.update)
             except OSError as err:
