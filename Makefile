@@ -5,7 +5,9 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PREPARED ?= prepared/cmu60
-RUN ?= runs/demo-st_attention
+# Each demo trains into a new run folder: nothing of an earlier demo (or of yours) is deleted.
+DEMO_STAMP := $(shell date +%Y%m%d-%H%M%S)
+RUN ?= runs/demo-st_attention-$(DEMO_STAMP)
 # The demo's training budget in minutes (2 CPU cores: about 2 epochs of the paper's model).
 MINUTES ?= 8
 
@@ -31,7 +33,6 @@ demo: venv
 	@set -e; dir=$$($(PY) -m motionpred download cmu); \
 	$(PY) -m motionpred prepare "$$dir" --out $(PREPARED); \
 	$(PY) -m motionpred info $(PREPARED); \
-	rm -rf $(RUN); \
 	$(PY) -m motionpred train --data $(PREPARED) --model st_attention --set model.residual=true \
 		--loss mse+outlier:vel=0.1,acc=0.1 --set data.train_stride=2 --max-minutes $(MINUTES) --epochs 100 \
 		--out $(RUN); \
@@ -40,5 +41,6 @@ demo: venv
 test: venv
 	$(PY) -m pytest -q
 
+# Only what the Makefile built; prepared/ and runs/ hold your data and results and are kept.
 clean:
-	rm -rf $(VENV) prepared runs
+	rm -rf $(VENV) build *.egg-info
