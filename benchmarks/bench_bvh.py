@@ -27,6 +27,7 @@ import scipy
 import torch
 from scipy.spatial.transform import Rotation
 
+from motionpred._io import atomic_write_text
 from motionpred.formats import bvh
 
 DEFAULT_TRIAL = Path("cmu-bvh") / "01_01.bvh"
@@ -112,8 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             "torch": torch.__version__, "cpu_threads": torch.get_num_threads(),
             "machine": platform.machine(), "processor": platform.processor() or None,
         }
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        atomic_write_text(args.json, json.dumps(report, indent=2) + "\n")
     return 0
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motionpred._io import atomic_write_text
 from motionpred.dataset import prepare
 
 
@@ -54,7 +55,7 @@ def main() -> int:
     print(f"| motionpred prepare, best of {args.repeat} | {min(times):.2f} |")
     print(f"| target | {result['target_s']:.1f} |")
     if args.json:
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+        atomic_write_text(args.json, json.dumps(result, indent=1) + "\n")
     return 0
 
 

@@ -79,6 +79,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from motionpred._io import atomic_write_text
 from motionpred import models, representations
 from motionpred.config import Config
 from motionpred.dataset import PreparedData, WindowDataset, prepare
@@ -698,7 +699,7 @@ def main() -> int:
     result["targets"] = targets(result.get("seq2seq"), result.get("training"), result.get("latency"))
     print(report(result))
     if args.json:
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+        atomic_write_text(args.json, json.dumps(result, indent=1) + "\n")
     return 0
 
 

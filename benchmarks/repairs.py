@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from motionpred._io import atomic_write_text
 from motionpred import losses
 from motionpred.config import Config
 from motionpred.dataset import PreparedData
@@ -83,7 +84,7 @@ def main() -> int:
         print(f"| {r['model']} | {r['epochs']} | " + " | ".join(f"{r['mae'][h]:.3f}" for h in horizons)
               + f" | {change:+.1f} % |")
     if args.json:
-        args.json.write_text(json.dumps({"minutes": args.minutes, "loss": args.loss, "seed": args.seed,
+        atomic_write_text(args.json, json.dumps({"minutes": args.minutes, "loss": args.loss, "seed": args.seed,
                                          "machine": platform.processor() or platform.machine(),
                                          "torch": torch.__version__, "reports": reports}, indent=1) + "\n")
     return 0
