@@ -85,8 +85,8 @@ def main() -> int:
               + f" | {change:+.1f} % |")
     if args.json:
         atomic_write_text(args.json, json.dumps({"minutes": args.minutes, "loss": args.loss, "seed": args.seed,
-                                         "machine": platform.processor() or platform.machine(),
-                                         "torch": torch.__version__, "reports": reports}, indent=1) + "\n")
+                                                 "machine": platform.processor() or platform.machine(),
+                                                 "torch": torch.__version__, "reports": reports}, indent=1) + "\n")
     return 0
 
 
