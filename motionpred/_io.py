@@ -41,8 +41,8 @@ def _umask() -> int:
 
 
 def _os_error(path: Path, err: OSError, doing: str = "cannot write") -> MotionpredError:
-    where = err.filename if isinstance(err.filename, str) and err.filename else path
-    return MotionpredError(f"{os.fsdecode(where)}: {doing} ({err.strerror or err})")
+    """One line naming the path the user gave (not the temporary name beside it)."""
+    return MotionpredError(f"{os.fsdecode(path)}: {doing} ({err.strerror or err})")
 
 
 def check_output_file(path: str | os.PathLike, *, overwrite: bool = False, option: str = "--out") -> Path:
