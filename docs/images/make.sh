@@ -25,14 +25,14 @@ done
 ADAM="$WORK/runs/st_attention_adam"
 SGD="$WORK/runs/st_attention_sgd"
 
-$MP plot curves "$ADAM" "$SGD" --labels "Adam (lr 1e-3),SGD (lr 1e-2)" --out $OUT/curves.png
-$MP plot horizon "$ADAM" "$SGD" --labels "Adam,SGD" --data "$DATA" --out $OUT/horizon.png
+$MP plot curves "$ADAM" "$SGD" --labels "Adam (lr 1e-3),SGD (lr 1e-2)" --out $OUT/curves.png --overwrite
+$MP plot horizon "$ADAM" "$SGD" --labels "Adam,SGD" --data "$DATA" --out $OUT/horizon.png --overwrite
 # the paper's Fig. 2
-$MP plot joint --data "$DATA" --joint ltibia --axis x --clip train/jumping/jumping_2 --out $OUT/joint.png
+$MP plot joint --data "$DATA" --joint ltibia --axis x --clip train/jumping/jumping_2 --out $OUT/joint.png --overwrite
 # the paper's Fig. 5, in miniature (resumable: a second call trains nothing)
 $MP sweep --data "$DATA" --model st_attention --grid model.hidden=32,64 --grid loss.outlier.vel=0,0.01 \
     --set model.residual=true --set model.ff_hidden=256 --set data.train_stride=30 \
     --loss mse+outlier:acc=0.01 --max-minutes 0.5 --epochs 20 --out "$WORK/sweep_cmu" -q
-$MP plot sweep "$WORK/sweep_cmu" --out $OUT/sweep.png
+$MP plot sweep "$WORK/sweep_cmu" --out $OUT/sweep.png --overwrite
 # a trained model beside zero-velocity on the same test window (walking), in real time
-$MP render "$ADAM" --model zero_velocity --data "$DATA" --split test --window 42 --grid --out $OUT/render.gif
+$MP render "$ADAM" --model zero_velocity --data "$DATA" --split test --window 42 --grid --out $OUT/render.gif --overwrite
