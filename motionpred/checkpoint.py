@@ -54,7 +54,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         if found is not None:
             raise MotionFileError(path, f"refused: the checkpoint holds a pickled Python object "
                                   f"({found.group(1)}), not only tensors and plain types; motionpred "
-                                  "loads checkpoints with weights_only=True and runs no pickled code") from None
+                                  "loads checkpoints with weights_only=True and runs no pickled "
+                                  "code") from None
         reason = _WEIGHTS_UNPICKLER_REASON.search(str(err))
         raise MotionFileError(path, "not a readable checkpoint (its pickled data is corrupt or holds "
                               f"more than tensors and plain types{': ' + reason.group(1) if reason else ''})"

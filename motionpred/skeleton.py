@@ -67,7 +67,8 @@ class Skeleton:
         bad = ~(np.abs(self.offsets) <= MAX_LENGTH)  # (J, 3); NaN compares False
         if bad.any():
             j = int(np.argmax(bad.any(axis=1)))
-            kind = "finite" if not np.isfinite(self.offsets[j]).all() else f"within +-{MAX_LENGTH:g} (MAX_LENGTH)"
+            kind = ("finite" if not np.isfinite(self.offsets[j]).all()
+                    else f"within +-{MAX_LENGTH:g} (MAX_LENGTH)")
             raise MotionpredError(f"skeleton: joint {j} ({self.names[j]}) has offset "
                                   f"{self.offsets[j].tolist()}; offsets must be {kind}")
         if self.up_axis not in UP_AXES:

@@ -14,6 +14,7 @@ import os
 import pickle
 import struct
 import tracemalloc
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -295,7 +296,7 @@ def test_dip_keys_of_any_type_are_listed_without_recursing(tmp_path):
     for _ in range(500):
         deep = (deep,)
     path = dip_file(tmp_path, pickle.dumps({deep: 1, "acc": 2}, protocol=2))
-    clean_error(motionpred.load, path, "no 'poses'; keys found: ['<tuple>', 'acc']", key="poses")
+    clean_error(motionpred.load, path, "no 'poses'; keys found: ['acc', <tuple>]", key="poses")
 
 
 # --- 7. checkpoints ---------------------------------------------------------------------------------
@@ -398,3 +399,35 @@ def test_non_utf8_bytes_among_numbers_are_a_clean_error(tmp_path):
     raw = path.read_bytes()
     path.write_bytes(raw[:-10] + b"\xc3\x28" + raw[-8:])
     clean_error(motionpred.load, path, "non-numeric value")
+
+
+# --- found by the fuzzer (tests/test_fuzz_readers.py) ----------------------------------------------
+
+def test_a_token_of_thousands_of_characters_is_quoted_cut(tmp_path):
+    path = tmp_path / "clip.bvh"
+    bvh.write(small_motion(), path)
+    lines = path.read_text().splitlines()
+    row = len(lines) - 1
+    lines[row] = "9" * 5000 + lines[row][lines[row].index(" "):]
+    path.write_text("\n".join(lines) + "\n")
+    err = clean_error(motionpred.load, path, "value '99999999999999999999", "... (5000 characters) in frame "
+                      f"{FRAMES} is not finite (channel 1: root Xposition)")
+    assert len(str(err)) < len(str(path)) + 300
+
+
+def test_dip_matrix_entries_beyond_one_are_refused_before_any_product(tmp_path):
+    # 1e300 in a matrix made numpy warn "overflow encountered in matmul" before the error
+    poses = Rotation.random(FRAMES * 15, random_state=0).as_matrix().reshape(FRAMES, 135)
+    poses[2, 7] = 1e300
+    path = dip_file(tmp_path, pickle.dumps({"poses": poses}, protocol=2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        clean_error(motionpred.load, path, "frame 2 column 7 is 1e+300; the entries of a rotation matrix "
+                    "lie within [-1, 1]", key="poses")
+
+
+def test_a_python2_era_header_that_breaks_numpys_tokenizer_is_a_clean_error(tmp_path):
+    # numpy retries a header it cannot parse through tokenize, which raised TokenError
+    member = b"\x93NUMPY\x01\x00" + (63).to_bytes(2, "little") + b"{'descr': 'x', 'fortran_o".ljust(62) + b"\n"
+    path = npz_with(tmp_path / "clip.npz", amass_arrays(), {"poses": member})
+    clean_error(motionpred.load, path, "member 'poses.npy' has a malformed .npy header", key="poses")

@@ -7,13 +7,12 @@ from its keys (AMASS files hold `poses`, motionpred's own files hold `rotations`
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import os
 from pathlib import Path
-from typing import Iterator
 
 from motionpred.errors import MotionFileError, MotionpredError
+from motionpred.formats._common import listed
 from motionpred.formats._npz_archive import NpzArchive
 from motionpred.motion import Motion
 
@@ -44,32 +43,6 @@ def _module(fmt: str):
     return importlib.import_module(FORMATS[fmt])
 
 
-@contextlib.contextmanager
-def file_errors(path: str | os.PathLike) -> Iterator[None]:
-    """Inside it, a MotionpredError (the validation of Skeleton and of Motion, whose messages start
-    with the clip's source, ``str(path)``) becomes a MotionFileError of `path`, for readers."""
-    try:
-        yield
-    except MotionFileError:
-        raise
-    except MotionpredError as err:
-        problem = str(err).removeprefix(f"{path}: ")
-        raise MotionFileError(path, problem) from None
-
-
-# More digits than any real count (10^18 frames would be 10^18 lines); it also keeps int() clear of
-# Python's 4300-digit limit on parsing integers.
-MAX_COUNT_DIGITS = 18
-
-
-def whole_number(token: str) -> int | None:
-    """`token` as a non-negative integer written in ASCII digits, or None. (str.isdigit() alone
-    also accepts '²', which int() refuses, and int() of 5000 digits raises.)"""
-    if token.isascii() and token.isdigit() and len(token) <= MAX_COUNT_DIGITS:
-        return int(token)
-    return None
-
-
 def open_npz(path: str | os.PathLike) -> NpzArchive:
     """An .npz archive opened without pickle, whose arrays are read only after their headers are
     checked against the bytes really stored (see `_npz_archive`); errors name the file and key."""
@@ -93,7 +66,7 @@ def detect_format(path: str | os.PathLike) -> str:
             fmt = "amass"
         else:
             raise MotionFileError(path, f"an .npz with neither 'poses' (AMASS) nor 'rotations' "
-                                  f"(motionpred); keys found: {sorted(keys)}")
+                                  f"(motionpred); keys found: [{listed(sorted(keys), quote=True)}]")
     return fmt
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.lib import format as npy_format
 
 from motionpred.errors import MotionFileError
+from motionpred.formats._common import listed, shown
 
 # The largest array read, in bytes: a 52-joint float64 clip of 1.7 M frames (4 hours at 120 fps).
 # AMASS files are a few MB each, so nothing real comes near it, and a corrupt or hostile header
@@ -41,9 +42,6 @@ _READ_CHUNK = 2 ** 20  # bytes per read while filling an array (1 MiB: no second
 # compression method (NotImplementedError) or an encrypted member (RuntimeError).
 _ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, lzma.LZMAError, EOFError, OSError, NotImplementedError,
                RuntimeError, ValueError)
-# What numpy's header parser raises on a malformed header: it is Python literal syntax, so besides
-# its own ValueErrors, a dtype descriptor that numpy cannot build or nesting too deep to parse.
-_HEADER_ERRORS = (ValueError, TypeError, OverflowError, SyntaxError, RecursionError)
 
 
 class NpzArchive:
@@ -65,7 +63,7 @@ class NpzArchive:
             self._zip = zipfile.ZipFile(self.path)
         except _ZIP_ERRORS as err:
             raise MotionFileError(self.path, f"not an .npz (zip) archive: {_reason(err)} (the file "
-                                  f"starts with {start!r})") from None
+                                  f"starts with {shown(start)})") from None
         # key -> member, as numpy names them: "poses.npy" is the key "poses"; a later duplicate
         # name wins, as in zipfile
         self._members = {(info.filename[:-4] if info.filename.endswith(".npy") else info.filename): info
@@ -91,8 +89,9 @@ class NpzArchive:
         """The array stored under `key`, after checking that its header tells the truth."""
         info = self._members.get(key)
         if info is None:
-            raise MotionFileError(self.path, f"missing (keys found: {sorted(self._members)})", key=key)
-        member = f"member {info.filename!r}"
+            raise MotionFileError(self.path, "missing (keys found: "
+                                  f"[{listed(sorted(self._members), quote=True)}])", key=key)
+        member = f"member {shown(info.filename)}"
         try:
             with self._zip.open(info) as fp:
                 shape, fortran_order, dtype = self._header(fp, info, key)
@@ -142,11 +141,11 @@ class NpzArchive:
 
     def _header(self, fp, info: zipfile.ZipInfo, key: str) -> tuple[tuple[int, ...], bool, np.dtype]:
         """Parse and check the .npy header at the start of member `info`."""
-        member = f"member {info.filename!r}"
+        member = f"member {shown(info.filename)}"
         start = fp.read(len(NPY_MAGIC) + 2)
         if start[:len(NPY_MAGIC)] != NPY_MAGIC:
             raise MotionFileError(self.path, f"{member} is not a .npy array (it starts with "
-                                  f"{start[:len(NPY_MAGIC)]!r}, not {NPY_MAGIC!r})", key=key)
+                                  f"{shown(start[:len(NPY_MAGIC)])}, not {shown(NPY_MAGIC)})", key=key)
         version = tuple(start[len(NPY_MAGIC):])
         reader = _HEADER_READERS.get(version)
         if reader is None:  # 3.0 only differs by UTF-8 field names, i.e. structured dtypes
@@ -154,7 +153,10 @@ class NpzArchive:
                                   "motionpred reads versions 1.0 and 2.0", key=key)
         try:
             shape, fortran_order, dtype = reader(fp)
-        except _HEADER_ERRORS as err:
+        except Exception as err:  # noqa: BLE001
+            # numpy parses the header dict as Python source (ast, and tokenize for Python 2 era
+            # headers) and builds a dtype from it: ValueError, TypeError, OverflowError,
+            # SyntaxError, RecursionError and tokenize.TokenError have all been seen on bad bytes
             raise MotionFileError(self.path, f"{member} has a malformed .npy header: {_reason(err)}",
                                   key=key) from None
         shape = tuple(int(d) for d in shape)

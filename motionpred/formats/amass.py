@@ -28,9 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from motionpred.errors import MotionFileError
-from motionpred.formats import file_errors, open_npz, skeletons
+from motionpred.formats import open_npz, skeletons
+from motionpred.formats._common import file_errors, listed
 from motionpred.formats._npz_archive import NpzArchive
-from motionpred.motion import MAX_ROTATION, Motion, first_out_of_bounds, fps_problem, out_of_bounds_problem
+from motionpred.motion import (MAX_ROTATION, Motion, first_out_of_bounds, fps_problem,
+                               out_of_bounds_problem)
 from motionpred.skeleton import MAX_LENGTH
 
 AXIS_ANGLE = 3  # values per joint in `poses`
@@ -59,8 +61,8 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
         if "poses" not in keys:
             hint = (" (this looks like an AMASS shape file: betas and gender only)"
                     if keys and keys <= {"betas", "gender"} else "")
-            raise MotionFileError(path, f"no 'poses' array{hint}; keys found: {sorted(keys)}",
-                                  key="poses")
+            raise MotionFileError(path, f"no 'poses' array{hint}; keys found: "
+                                  f"[{listed(sorted(keys), quote=True)}]", key="poses")
         poses = _array(npz, path, "poses")
         trans = _array(npz, path, "trans") if "trans" in keys else None
         frame_rate = _frame_rate(npz, path, keys) if fps is None else None
@@ -132,7 +134,8 @@ def _frame_rate(npz: NpzArchive, path: Path, keys: set[str]) -> float:
                 raise MotionFileError(path, problem, key=key)
             return rate
     raise MotionFileError(path, f"no frame rate: neither of {', '.join(FRAMERATE_KEYS)} is present "
-                          f"(pass fps=... to read it anyway); keys found: {sorted(keys)}",
+                          f"(pass fps=... to read it anyway); keys found: "
+                          f"[{listed(sorted(keys), quote=True)}]",
                           key=FRAMERATE_KEYS[0])
 
 

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from motionpred.errors import MotionFileError
-from motionpred.formats import file_errors, whole_number
+from motionpred.formats._common import file_errors, listed, shown, whole_number
 from motionpred.formats.bvh import MAX_ROTATION_DEGREES, intrinsic_euler_to_quat, quat_to_aa
 from motionpred.motion import MAX_ROTATION, Motion, fps_problem
 from motionpred.skeleton import MAX_LENGTH, Skeleton
@@ -137,7 +137,7 @@ def find_asf(amc_path: str | os.PathLike) -> Path:
     if len(candidates) == 1:
         return candidates[0]
     found = ("none" if not candidates else
-             f"{len(candidates)}: {', '.join(p.name for p in candidates)}")
+             f"{len(candidates)}: {listed(p.name for p in candidates)}")
     raise MotionFileError(amc_path, f"cannot find its skeleton: no {named.name} beside it, and the "
                           f"folder's .asf files are {found}; pass asf=<path to the .asf>")
 
@@ -172,7 +172,7 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
             if head == "angle":
                 unit = tokens[1].lower() if len(tokens) > 1 else ""
                 if unit not in ("deg", "rad"):
-                    raise MotionFileError(path, f"`angle` must be deg or rad, found {unit!r}", line=line)
+                    raise MotionFileError(path, f"`angle` must be deg or rad, found {shown(unit)}", line=line)
                 units["angle"] = unit
             elif head == "length":
                 units["length"] = _numbers(path, tokens[1:], 1, line, "length", MAX_LENGTH)[0]
@@ -183,7 +183,7 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
                 if bad or len(set(root_order)) != len(root_order):
                     raise MotionFileError(path, f"root `order` must list distinct tokens of "
                                           f"{' '.join(d.upper() for d in _ROOT_DOFS)}, found "
-                                          f"{' '.join(tokens[1:])!r}", line=line)
+                                          f"{shown(' '.join(tokens[1:]))}", line=line)
             elif head == "axis":
                 root_axis = _axis_order(path, tokens[1] if len(tokens) > 1 else "", line)
             elif head == "position":
@@ -194,7 +194,7 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
         elif section == ":bonedata":
             if head == "begin":
                 if bone is not None:
-                    raise MotionFileError(path, f"`begin` inside bone {bone.name!r} (begun at line "
+                    raise MotionFileError(path, f"`begin` inside bone {shown(bone.name)} (begun at line "
                                           f"{bone.line}): a missing `end`", line=line)
                 bone = _Bone(name="", line=line)
             elif head == "end":
@@ -202,11 +202,12 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
                     raise MotionFileError(path, "`end` without `begin`", line=line)
                 _check_bone(path, bone)
                 if bone.name in bones or bone.name == _ROOT:
-                    raise MotionFileError(path, f"bone name {bone.name!r} is defined twice", line=bone.line)
+                    raise MotionFileError(path, f"bone name {shown(bone.name)} is defined twice",
+                                          line=bone.line)
                 bones[bone.name] = bone
                 bone = None
             elif bone is None:
-                raise MotionFileError(path, f"{tokens[0]!r} outside a bone's begin ... end", line=line)
+                raise MotionFileError(path, f"{shown(tokens[0])} outside a bone's begin ... end", line=line)
             elif head == "name":
                 bone.name = tokens[1] if len(tokens) > 1 else ""
             elif head == "direction":
@@ -216,7 +217,7 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
             elif head == "axis":
                 if len(tokens) != 5:
                     raise MotionFileError(path, "`axis` needs three angles and an order such as XYZ, "
-                                          f"found {' '.join(tokens[1:])!r}", line=line)
+                                          f"found {shown(' '.join(tokens[1:]))}", line=line)
                 bone.axis_angles = _numbers(path, tokens[1:4], 3, line, "axis", MAX_ROTATION_DEGREES)
                 bone.axis_order = _axis_order(path, tokens[4], line)
             elif head == "dof":
@@ -224,7 +225,7 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
                 bad = [t for t in dofs if t not in _BONE_DOFS]
                 if bad or len(set(dofs)) != len(dofs):
                     raise MotionFileError(path, f"`dof` must list distinct tokens of "
-                                          f"{' '.join(_BONE_DOFS)}, found {' '.join(tokens[1:])!r}",
+                                          f"{' '.join(_BONE_DOFS)}, found {shown(' '.join(tokens[1:]))}",
                                           line=line)
                 bone.dofs = dofs
             # id, limits (and their continuation lines), bodymass, cofmass and vendor keys carry
@@ -235,19 +236,19 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
             elif head == "end":
                 hierarchy_open = False
             elif not hierarchy_open:
-                raise MotionFileError(path, f"{tokens[0]!r} outside the hierarchy's begin ... end",
+                raise MotionFileError(path, f"{shown(tokens[0])} outside the hierarchy's begin ... end",
                                       line=line)
             else:
                 parent = tokens[0]
                 if parent != _ROOT and parent not in bones:
-                    raise MotionFileError(path, f"unknown bone {parent!r} in :hierarchy (bones: "
-                                          f"{', '.join(bones)})", line=line)
+                    raise MotionFileError(path, f"unknown bone {shown(parent)} in :hierarchy (bones: "
+                                          f"{listed(bones)})", line=line)
                 for child in tokens[1:]:
                     if child not in bones:
-                        raise MotionFileError(path, f"unknown bone {child!r} in :hierarchy", line=line)
+                        raise MotionFileError(path, f"unknown bone {shown(child)} in :hierarchy", line=line)
                     if child in parent_of:
-                        raise MotionFileError(path, f"bone {child!r} is given two parents "
-                                              f"({parent_of[child]!r} and {parent!r})", line=line)
+                        raise MotionFileError(path, f"bone {shown(child)} is given two parents "
+                                              f"({shown(parent_of[child])} and {shown(parent)})", line=line)
                     parent_of[child] = parent
                     children.setdefault(parent, []).append(child)
         # other sections (:version, :name, :documentation, vendor extensions) say nothing we use
@@ -265,14 +266,14 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
     while stack:
         name, parent = stack.pop()
         if name in names:
-            raise MotionFileError(path, f"bone {name!r} is its own ancestor in :hierarchy")
+            raise MotionFileError(path, f"bone {shown(name)} is its own ancestor in :hierarchy")
         names.append(name)
         parents.append(parent)
         stack.extend((c, len(names) - 1) for c in reversed(children.get(name, [])))
     unattached = [b for b in bones if b not in names]
     if unattached:
         raise MotionFileError(path, f"bones not connected to the root by :hierarchy: "
-                              f"{', '.join(unattached)}", key=":hierarchy")
+                              f"{listed(unattached)}", key=":hierarchy")
 
     to_rad = np.pi / 180.0 if units["angle"] == "deg" else 1.0
     num_joints = len(names)
@@ -342,13 +343,13 @@ def _numbers(path: Path, tokens: list[str], count: int, line: int, what: str,
     """`count` numbers, finite and within +-`bound` (MAX_LENGTH for lengths; for ASF angles, whose
     unit may be declared after them, MAX_ROTATION in degrees, the looser of the two units)."""
     if len(tokens) != count or not all(_is_number(t) for t in tokens):
-        raise MotionFileError(path, f"`{what}` needs {count} number(s), found {' '.join(tokens)!r}",
+        raise MotionFileError(path, f"`{what}` needs {count} number(s), found {shown(' '.join(tokens))}",
                               line=line)
     values = np.array([float(t) for t in tokens])
     if not np.isfinite(values).all():
-        raise MotionFileError(path, f"`{what}` must be finite, found {' '.join(tokens)!r}", line=line)
+        raise MotionFileError(path, f"`{what}` must be finite, found {shown(' '.join(tokens))}", line=line)
     if not (np.abs(values) <= bound).all():
-        raise MotionFileError(path, f"`{what}` must lie within +-{bound:g}, found {' '.join(tokens)!r}",
+        raise MotionFileError(path, f"`{what}` must lie within +-{bound:g}, found {shown(' '.join(tokens))}",
                               line=line)
     return values
 
@@ -356,7 +357,7 @@ def _numbers(path: Path, tokens: list[str], count: int, line: int, what: str,
 def _axis_order(path: Path, token: str, line: int) -> str:
     order = token.lower()
     if len(order) != 3 or sorted(order) != list(_AXIS_LETTERS):
-        raise MotionFileError(path, f"an axis order must be a permutation of XYZ, found {token!r}",
+        raise MotionFileError(path, f"an axis order must be a permutation of XYZ, found {shown(token)}",
                               line=line)
     return order
 
@@ -366,7 +367,7 @@ def _check_bone(path: Path, bone: _Bone) -> None:
         raise MotionFileError(path, "a bone without a `name`", line=bone.line)
     missing = [k for k, v in (("direction", bone.direction), ("length", bone.length)) if v is None]
     if missing:
-        raise MotionFileError(path, f"bone {bone.name!r} has no {' or '.join(missing)}", line=bone.line)
+        raise MotionFileError(path, f"bone {shown(bone.name)} has no {' or '.join(missing)}", line=bone.line)
 
 
 def _fixed_axes_quats(angles: np.ndarray, orders: list[str]) -> np.ndarray:
@@ -428,7 +429,7 @@ def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
         missing = [slot_names[s] for s in range(num_slots) if frame_tokens[s] is None]
         if missing:
             raise MotionFileError(path, f"frame {frame_number} has no values for "
-                                  f"{', '.join(missing)}", line=frame_line)
+                                  f"{listed(missing)}", line=frame_line)
         for tokens in frame_tokens:
             flat.extend(tokens)
         value_lines.append(frame_lines)
@@ -462,17 +463,17 @@ def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
                 in_degrees = False
             continue  # :FULLY-SPECIFIED and other keywords change nothing here
         if frame_number is None:
-            raise MotionFileError(path, f"expected a frame number before the values of {head!r}",
+            raise MotionFileError(path, f"expected a frame number before the values of {shown(head)}",
                                   line=i + 1)
         slot = slot_of.get(head)
         if slot is None:
             if head in no_dof and len(parts) == 1:
                 continue  # a bone without dofs may be listed with no values
             if head in no_dof:
-                raise MotionFileError(path, f"bone {head!r} has no dof in the ASF but {len(parts) - 1} "
+                raise MotionFileError(path, f"bone {shown(head)} has no dof in the ASF but {len(parts) - 1} "
                                       "values here", line=i + 1)
-            raise MotionFileError(path, f"unknown bone {head!r}: {skel.path.name} defines "
-                                  f"{', '.join(skel.names)}", line=i + 1)
+            raise MotionFileError(path, f"unknown bone {shown(head)}: {skel.path.name} defines "
+                                  f"{listed(skel.names)}", line=i + 1)
         if len(parts) - 1 != expected[slot]:
             raise MotionFileError(path, f"{head} has {len(parts) - 1} values in frame {frame_number}, "
                                   f"expected {expected[slot]} ({' '.join(slot_dofs[slot])})", line=i + 1)
@@ -507,13 +508,13 @@ def _explain_bad_value(path: Path, flat: list[str], values: np.ndarray | None,
     columns = sum(expected)
     if values is None:
         index = next(k for k, tok in enumerate(flat) if not _is_number(tok))
-        problem = f"non-numeric value {flat[index]!r}"
+        problem = f"non-numeric value {shown(flat[index])}"
     else:
         index = int(np.argmax(~(np.abs(values) <= bounds).reshape(-1)))  # the first bad one
         dof = dof_names[index % columns]
         limit = "MAX_ROTATION" if dof in _ROTATION_DOFS else "MAX_LENGTH"
-        problem = (f"value {flat[index]!r} is not finite" if not np.isfinite(values.reshape(-1)[index])
-                   else f"{dof} value {flat[index]!r} is beyond +-{bounds[index % columns]:g} ({limit})")
+        problem = (f"value {shown(flat[index])} is not finite" if not np.isfinite(values.reshape(-1)[index])
+                   else f"{dof} value {shown(flat[index])} is beyond +-{bounds[index % columns]:g} ({limit})")
     frame, column = divmod(index, columns)
     slot = int(np.searchsorted(np.cumsum(expected), column, side="right"))
     raise MotionFileError(path, f"{problem} for {slot_names[slot]}", line=value_lines[frame][slot])

@@ -47,7 +47,7 @@ from scipy.spatial.transform import Rotation
 
 from motionpred._io import atomic_path
 from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.formats import file_errors, whole_number
+from motionpred.formats._common import file_errors, listed, shown, whole_number
 from motionpred.motion import MAX_FPS, MAX_ROTATION, MIN_FPS, Motion
 from motionpred.skeleton import MAX_LENGTH, Skeleton
 
@@ -167,7 +167,7 @@ def write(motion: Motion, path: str | os.PathLike,
     skeleton = motion.skeleton
     for name in skeleton.names:
         if _WRITE_NAME.fullmatch(name) is None:
-            raise MotionpredError(f"{path}: cannot write joint name {name!r} to BVH: names must be "
+            raise MotionpredError(f"{path}: cannot write joint name {shown(name)} to BVH: names must be "
                                   "non-empty and hold no whitespace or braces")
     end_sites = {} if end_sites is None else dict(end_sites)
     unknown = sorted(set(end_sites) - set(skeleton.names))
@@ -250,13 +250,13 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
     first_word = lines[first].split()[0]
     if first_word.upper() != "HIERARCHY":
         raise MotionFileError(path, f"no HIERARCHY section: a BVH file starts with the line "
-                              f"'HIERARCHY', found {lines[first].strip()[:60]!r}", line=first + 1)
+                              f"'HIERARCHY', found {shown(lines[first].strip()[:60])}", line=first + 1)
     motion_index = next((i for i in range(first + 1, len(lines))
                          if lines[i].strip().upper() == "MOTION"), None)
     end = len(lines) if motion_index is None else motion_index
     tokens = [(tok, i + 1) for i in range(first + 1, end) for tok in _TOKEN.findall(lines[i])]
     if lines[first].split()[1:]:
-        raise MotionFileError(path, f"unexpected text after HIERARCHY: {lines[first].strip()!r}",
+        raise MotionFileError(path, f"unexpected text after HIERARCHY: {shown(lines[first].strip())}",
                               line=first + 1)
 
     names: list[str] = []
@@ -296,7 +296,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             if not name:
                 raise MotionFileError(path, f"{tok} without a name", line=line)
             if name in index_of:
-                raise MotionFileError(path, f"joint name {name!r} appears twice (first at joint "
+                raise MotionFileError(path, f"joint name {shown(name)} appears twice (first at joint "
                                       f"{index_of[name]})", line=line)
             parents.append(stack[-1].joint if stack else -1)
             index_of[name] = len(names)
@@ -307,7 +307,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             stack.append(_Block(joint=len(names) - 1, line=line, title=f"{tok} {name}"))
         elif key == "END":
             if k + 1 >= len(tokens) or tokens[k + 1][0].upper() != "SITE":
-                raise MotionFileError(path, f"expected 'End Site', found {tok!r} alone", line=line)
+                raise MotionFileError(path, f"expected 'End Site', found {shown(tok)} alone", line=line)
             if not stack or stack[-1].joint < 0:
                 raise MotionFileError(path, "End Site outside a joint's block", line=line)
             owner = stack[-1].joint
@@ -319,7 +319,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             values = tokens[k + 1:k + 4]
             if len(values) < 3 or any(v[1] != line for v in values):
                 raise MotionFileError(path, f"OFFSET needs 3 numbers on its line, found "
-                                      f"{lines[line - 1].strip()!r}", line=line)
+                                      f"{shown(lines[line - 1].strip())}", line=line)
             stack[-1].offset = _floats(path, [v[0] for v in values], line, "OFFSET", MAX_LENGTH)
             k += 4
         elif key == "CHANNELS":
@@ -329,7 +329,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             count_tok = tokens[k + 1][0] if k + 1 < len(tokens) else ""
             if whole_number(count_tok) is None:
                 raise MotionFileError(path, f"CHANNELS must be followed by the number of channels, "
-                                      f"found {count_tok!r}", line=line)
+                                      f"found {shown(count_tok)}", line=line)
             count = int(count_tok)
             chans = []
             for name_tok, name_line in tokens[k + 2:k + 2 + count]:
@@ -337,15 +337,15 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
                 if canonical is None and name_line != line:
                     break  # the line ended before `count` names: reported below, at the CHANNELS line
                 if canonical is None:
-                    raise MotionFileError(path, f"unknown channel name {name_tok!r} (known: "
+                    raise MotionFileError(path, f"unknown channel name {shown(name_tok)} (known: "
                                           f"{', '.join(_CHANNEL_NAMES)})", line=name_line)
                 chans.append(canonical)
             if len(chans) < count:
                 raise MotionFileError(path, f"CHANNELS {count} lists only {len(chans)} channel "
-                                      f"name(s): {' '.join(chans) or '(none)'}", line=line)
+                                      f"name(s): {listed(chans, sep=' ') or '(none)'}", line=line)
             positions = [c for c in chans if c in _POSITION_AXIS]
             if len(set(positions)) < len(positions):  # rotations may repeat an axis (ZXZ); positions not
-                raise MotionFileError(path, f"a position channel is listed twice: {' '.join(chans)}",
+                raise MotionFileError(path, f"a position channel is listed twice: {listed(chans, sep=' ')}",
                                       line=line)
             channels[stack[-1].joint] = tuple(chans)
             k += 2 + count
@@ -366,7 +366,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             raise MotionFileError(path, "unbalanced braces: '{' that opens no ROOT, JOINT or End Site",
                                   line=line)
         else:
-            raise MotionFileError(path, f"unexpected {tok!r} in the HIERARCHY (expected ROOT, JOINT, "
+            raise MotionFileError(path, f"unexpected {shown(tok)} in the HIERARCHY (expected ROOT, JOINT, "
                                   "End Site, OFFSET, CHANNELS or a brace)", line=line)
 
     if stack:
@@ -386,14 +386,14 @@ def _floats(path: Path, tokens: list[str], line: int, what: str, bound: float) -
     try:
         values = np.array([float(t) for t in tokens])
     except ValueError:
-        raise MotionFileError(path, f"{what} values must be numbers, found {' '.join(tokens)!r}",
+        raise MotionFileError(path, f"{what} values must be numbers, found {shown(' '.join(tokens))}",
                               line=line) from None
     if not np.isfinite(values).all():
-        raise MotionFileError(path, f"{what} values must be finite, found {' '.join(tokens)!r}",
+        raise MotionFileError(path, f"{what} values must be finite, found {shown(' '.join(tokens))}",
                               line=line)
     if not (np.abs(values) <= bound).all():
         raise MotionFileError(path, f"{what} values must lie within +-{bound:g} (MAX_LENGTH), found "
-                              f"{' '.join(tokens)!r}", line=line)
+                              f"{shown(' '.join(tokens))}", line=line)
     return values
 
 
@@ -409,28 +409,28 @@ def _parse_motion_header(path: Path, lines: list[str], motion_index: int) -> tup
     frames_match = _FRAMES.match(lines[header[0]])
     if frames_match is None:
         raise MotionFileError(path, f"expected 'Frames: N' after MOTION, found "
-                              f"{lines[header[0]].strip()[:60]!r}", line=header[0] + 1)
+                              f"{shown(lines[header[0]].strip()[:60])}", line=header[0] + 1)
     num_frames = whole_number(frames_match.group(1))
     if num_frames is None:
         raise MotionFileError(path, f"the frame count must be a whole number, found "
-                              f"{frames_match.group(1)!r}", line=header[0] + 1)
+                              f"{shown(frames_match.group(1))}", line=header[0] + 1)
     if num_frames == 0:
         raise MotionFileError(path, "Frames: 0 - the file holds no motion", line=header[0] + 1)
     time_match = _FRAME_TIME.match(lines[header[1]])
     if time_match is None:
         raise MotionFileError(path, f"expected 'Frame Time: dt' after 'Frames:', found "
-                              f"{lines[header[1]].strip()[:60]!r}", line=header[1] + 1)
+                              f"{shown(lines[header[1]].strip()[:60])}", line=header[1] + 1)
     try:
         frame_time = float(time_match.group(1))
     except ValueError:
         frame_time = float("nan")
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise MotionFileError(path, f"Frame Time must be a positive number of seconds, found "
-                              f"{time_match.group(1)!r}", line=header[1] + 1)
+                              f"{shown(time_match.group(1))}", line=header[1] + 1)
     if not 1.0 / MAX_FPS <= frame_time <= 1.0 / MIN_FPS:
         raise MotionFileError(path, f"Frame Time must lie between {1.0 / MAX_FPS:g} and "
                               f"{1.0 / MIN_FPS:g} s (a frame rate of {MIN_FPS:g} to {MAX_FPS:g} fps), found "
-                              f"{time_match.group(1)!r}", line=header[1] + 1)
+                              f"{shown(time_match.group(1))}", line=header[1] + 1)
     return num_frames, frame_time, header[1] + 1
 
 
@@ -480,15 +480,15 @@ def _explain_bad_values(path: Path, lines: list[str], data_start: int, num_frame
             try:
                 value = float(tok)
             except ValueError:
-                raise MotionFileError(path, f"non-numeric value {tok!r} in frame {frame} "
+                raise MotionFileError(path, f"non-numeric value {shown(tok)} in frame {frame} "
                                       f"(channel {c + 1}: {labels[c]})", line=i + 1) from None
             if not np.isfinite(value):
-                raise MotionFileError(path, f"value {tok!r} in frame {frame} is not finite "
+                raise MotionFileError(path, f"value {shown(tok)} in frame {frame} is not finite "
                                       f"(channel {c + 1}: {labels[c]})", line=i + 1)
             if abs(value) > bounds[c]:
                 unit, name = (("units", "MAX_LENGTH") if labels[c].endswith("position")
                               else ("degrees", "MAX_ROTATION"))
-                raise MotionFileError(path, f"value {tok!r} in frame {frame} is beyond +-{bounds[c]:g} "
+                raise MotionFileError(path, f"value {shown(tok)} in frame {frame} is beyond +-{bounds[c]:g} "
                                       f"{unit} ({name}; channel {c + 1}: {labels[c]})", line=i + 1)
     frames_line = next(i for i in range(data_start - 1, -1, -1) if _FRAMES.match(lines[i])) + 1
     if frame != num_frames:
@@ -524,7 +524,7 @@ def _channels_to_motion(path: Path, values: np.ndarray,
         column += len(chans)
     if dropped:
         warnings.warn(f"{path}: non-root joints with moving position channels "
-                      f"({', '.join(dict.fromkeys(dropped))}); a Motion keeps only their rotation, "
+                      f"({listed(dict.fromkeys(dropped))}); a Motion keeps only their rotation, "
                       "so their translation is dropped", stacklevel=3)
 
     rotations = np.zeros((num_frames, num_joints, 3))  # joints without rotation channels: identity

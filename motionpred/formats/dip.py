@@ -28,7 +28,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from motionpred.errors import MotionFileError
-from motionpred.formats import file_errors, skeletons
+from motionpred.formats import skeletons
+from motionpred.formats._common import file_errors, listed, shown
 from motionpred.motion import Motion, fps_problem
 
 DIP_FPS = 60.0
@@ -56,7 +57,7 @@ def _latin1_encode(text: str, encoding: str = "latin1", errors: str = "strict") 
     Only the latin-1 codec is admitted, by name and without a codec lookup.
     """
     if encoding.lower().replace("-", "").replace("_", "") not in _LATIN1_NAMES:
-        raise pickle.UnpicklingError(f"refusing _codecs.encode with codec {encoding!r}")
+        raise pickle.UnpicklingError(f"refusing _codecs.encode with codec {shown(encoding)}")
     return text.encode("latin1", errors)
 
 
@@ -78,8 +79,8 @@ def _checked_reconstruct(resolve: Callable[[], Any]) -> Callable[[], Any]:
     or a real shape, which would allocate it from nothing) is refused."""
     def checked(subtype: Any, shape: Any, dtype: Any) -> Any:
         if subtype is not _NDARRAY or tuple(shape) not in ((0,), ()):
-            raise pickle.UnpicklingError(f"refusing numpy _reconstruct({subtype!r}, {shape!r}, ...): "
-                                         "a pickled array starts empty")
+            raise pickle.UnpicklingError(f"refusing numpy _reconstruct({shown(subtype)}, "
+                                         f"{shown(shape)}, ...): a pickled array starts empty")
         return resolve()(np.ndarray, shape, dtype)
     return lambda: checked
 
@@ -268,9 +269,8 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
     if "poses" not in data:
         # DIP-IMU's real recordings hold SMPL axis-angle poses under 'gt' instead
         hint = " (a DIP-IMU recording? its 'gt' poses are not this format)" if "gt" in data else ""
-        keys = sorted(k if isinstance(k, str) else f"<{type(k).__name__}>" for k in data)
-        raise MotionFileError(path, f"no 'poses'{hint}; keys found: {keys[:20]}"
-                              f"{f' and {len(keys) - 20} more' if len(keys) > 20 else ''}", key="poses")
+        keys = sorted(shown(k) if isinstance(k, str) else f"<{type(k).__name__}>" for k in data)
+        raise MotionFileError(path, f"no 'poses'{hint}; keys found: [{listed(keys)}]", key="poses")
     try:
         poses = np.asarray(data["poses"])
     except (ValueError, TypeError) as err:
@@ -289,6 +289,12 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
         frame, col = (int(i) for i in np.argwhere(~finite)[0])
         raise MotionFileError(path, f"frame {frame} column {col} is {poses[frame, col]}; values must "
                               "be finite", key="poses")
+    # a rotation's entries lie in [-1, 1]; checked first, as 1e300 would overflow the products below
+    beyond = np.abs(poses) > 1.0 + ROTATION_TOLERANCE
+    if beyond.any():
+        frame, col = (int(i) for i in np.unravel_index(np.argmax(beyond), beyond.shape))
+        raise MotionFileError(path, f"frame {frame} column {col} is {poses[frame, col]:g}; the entries of "
+                              "a rotation matrix lie within [-1, 1]", key="poses")
     matrices = poses.reshape(num_frames, num_major, 3, 3)  # (N, 15, 3, 3)
     _check_rotations(path, matrices)
 

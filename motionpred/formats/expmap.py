@@ -26,7 +26,8 @@ from typing import Callable, Iterator
 import numpy as np
 
 from motionpred.errors import MotionFileError
-from motionpred.formats import file_errors, skeletons
+from motionpred.formats import skeletons
+from motionpred.formats._common import file_errors, shown
 from motionpred.motion import MAX_ROTATION, Motion, fps_problem
 from motionpred.skeleton import MAX_LENGTH, Skeleton
 
@@ -155,7 +156,7 @@ def _parse_slowly(path: Path) -> np.ndarray:
                     raise ValueError(token)
                 value = float(token)
             except ValueError:
-                raise MotionFileError(path, f"column {col} is {token.strip()!r}, not a number",
+                raise MotionFileError(path, f"column {col} is {shown(token.strip())}, not a number",
                                       line=number) from None
             if not math.isfinite(value):
                 raise MotionFileError(path, f"column {col} is {value}; values must be finite",

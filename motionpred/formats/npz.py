@@ -31,7 +31,8 @@ import numpy as np
 
 from motionpred._io import atomic_path
 from motionpred.errors import MotionFileError
-from motionpred.formats import file_errors, open_npz
+from motionpred.formats import open_npz
+from motionpred.formats._common import file_errors, listed
 from motionpred.motion import Motion, fps_problem
 from motionpred.skeleton import Skeleton
 
@@ -68,7 +69,7 @@ def read(path: str | os.PathLike) -> Motion:
         for key in REQUIRED_KEYS:
             if key not in keys:
                 raise MotionFileError(path, f"missing; a motionpred .npz holds {', '.join(REQUIRED_KEYS)} "
-                                      f"(keys found: {sorted(keys)})", key=key)
+                                      f"(keys found: [{listed(sorted(keys), quote=True)}])", key=key)
         values = {key: npz[key] for key in keys}
 
     version = int(_scalar(path, values, "version", "iu", VERSION))
