@@ -430,3 +430,22 @@ def test_real_amc_agrees_with_the_bvh_of_the_same_trial(cmu_bvh_dir: Path, cmu_0
     from_bvh = cmu_01_01.skeleton.positions(converted.rotations[1:][frames],
                                             converted.root_translation[1:][frames])
     np.testing.assert_allclose(from_bvh, cmu_01_01.positions()[::50], atol=1e-3)
+
+
+def test_a_3000_deep_bone_chain_reads(tmp_path: Path) -> None:
+    # neither the ASF's depth-first walk nor forward kinematics may recurse per bone
+    depth = 3000
+    bones = "".join(f"  begin\n     name b{i}\n     direction 0 1 0\n     length 0.5\n     axis 0 0 0 XYZ\n"
+                    f"    dof rz\n  end\n" for i in range(depth))
+    hierarchy = "".join(f"    {'root' if i == 0 else f'b{i - 1}'} b{i}\n" for i in range(depth))
+    asf = (":units\n  angle deg\n:root\n   order TX TY TZ RX RY RZ\n   axis XYZ\n   position 0 0 0\n"
+           f"   orientation 0 0 0\n:bonedata\n{bones}:hierarchy\n  begin\n{hierarchy}  end\n")
+    (tmp_path / "09.asf").write_text(asf)
+    amc = tmp_path / "09_01.amc"
+    amc.write_text(":DEGREES\n1\nroot 0 0 0 0 0 0\n" + "".join(f"b{i} 1\n" for i in range(depth)))
+    motion = asfamc.read(amc)
+    assert motion.num_joints == depth + 1
+    assert motion.skeleton.parents.tolist() == list(range(-1, depth))
+    positions = motion.positions()  # (1, J, 3): a slowly curling chain, 0.5 per bone
+    assert np.isfinite(positions).all()
+    np.testing.assert_allclose(np.linalg.norm(np.diff(positions[0], axis=0), axis=1)[1:], 0.5)
