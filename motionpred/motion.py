@@ -9,7 +9,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from motionpred.errors import MotionpredError
-from motionpred.skeleton import MAX_LENGTH, Skeleton
+from motionpred.skeleton import MAX_LENGTH, Skeleton, short_name
 
 # A source/target fps ratio this close to an integer k is treated as exact decimation by k:
 # AMASS stores rates such as 120.00004, which must decimate to 60 fps, not be interpolated.
@@ -87,7 +87,8 @@ class Motion:
         bad = first_out_of_bounds(self.rotations, MAX_ROTATION)
         if bad is not None:
             (frame, joint, axis), value = bad
-            location = f"frame {frame}, joint {joint} ({self.skeleton.names[joint]}), axis {'xyz'[axis]}"
+            name = short_name(self.skeleton.names[joint])
+            location = f"frame {frame}, joint {joint} ({name}), axis {'xyz'[axis]}"
             raise MotionpredError(f"{where}: " + out_of_bounds_problem(
                 "rotations", location, value, MAX_ROTATION, "rad (MAX_ROTATION)"))
         problem = fps_problem(self.fps)

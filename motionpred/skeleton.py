@@ -30,6 +30,15 @@ UP_AXES = ("x", "y", "z")
 MAX_LENGTH = 1e7
 
 
+# A joint name in a message is cut to this many characters (a corrupt file can hold megabytes).
+SHOWN_NAME_CHARS = 60
+
+
+def short_name(name: str) -> str:
+    """A joint's name for a message."""
+    return name if len(name) <= SHOWN_NAME_CHARS else name[:SHOWN_NAME_CHARS] + "..."
+
+
 @dataclass(eq=False)
 class Skeleton:
     names: list[str]
@@ -62,14 +71,14 @@ class Skeleton:
             try:
                 name.encode("utf-8")
             except UnicodeEncodeError:  # a lone surrogate: no file or terminal can hold the name
-                raise MotionpredError(f"skeleton: joint {j}'s name {name!r} is not valid Unicode "
-                                      "text") from None
+                raise MotionpredError(f"skeleton: joint {j}'s name {short_name(repr(name))} is not "
+                                      "valid Unicode text") from None
         bad = ~(np.abs(self.offsets) <= MAX_LENGTH)  # (J, 3); NaN compares False
         if bad.any():
             j = int(np.argmax(bad.any(axis=1)))
             kind = ("finite" if not np.isfinite(self.offsets[j]).all()
                     else f"within +-{MAX_LENGTH:g} (MAX_LENGTH)")
-            raise MotionpredError(f"skeleton: joint {j} ({self.names[j]}) has offset "
+            raise MotionpredError(f"skeleton: joint {j} ({short_name(self.names[j])}) has offset "
                                   f"{self.offsets[j].tolist()}; offsets must be {kind}")
         if self.up_axis not in UP_AXES:
             raise MotionpredError(f"skeleton: up_axis must be one of {UP_AXES}, got {self.up_axis!r}")

@@ -252,7 +252,13 @@ def _non_utf8(rng, data: bytes) -> tuple[str, bytes]:
     return f"{extra!r} inserted at {at}", data[:at] + extra + data[at:]
 
 
-BYTE_MUTATIONS = (_truncate, _flip, _insert, _delete, _duplicate, _non_utf8)
+def _long_token(rng, data: bytes) -> tuple[str, bytes]:
+    at = int(rng.integers(0, len(data) + 1))
+    size = int(rng.integers(100, 20001))
+    return f"a {size}-byte token inserted at {at}", data[:at] + b"x" * size + data[at:]
+
+
+BYTE_MUTATIONS = (_truncate, _flip, _insert, _delete, _duplicate, _non_utf8, _long_token)
 
 
 def _number(rng, data: bytes, header_only: bool = False) -> tuple[str, bytes]:

@@ -29,14 +29,18 @@ def shown(value: object) -> str:
     return f"{text[:SHOWN_CHARS]}...{size}"
 
 
+def cut(text: str) -> str:
+    """`text` for a message, unquoted, cut to SHOWN_CHARS characters."""
+    return text if len(text) <= SHOWN_CHARS else text[:SHOWN_CHARS] + "..."
+
+
 def listed(items: Iterable[object], sep: str = ", ", quote: bool = False) -> str:
     """Items joined for a message: at most SHOWN_ITEMS, each cut like `shown` (quoted when
     `quote`), then how many there are in all."""
     items = list(items)
     parts = []
     for item in items[:SHOWN_ITEMS]:
-        text = shown(item) if quote else str(item)
-        parts.append(text if len(text) <= SHOWN_CHARS else text[:SHOWN_CHARS] + "...")
+        parts.append(shown(item) if quote else cut(str(item)))
     more = f"{sep}... ({len(items)} in all)" if len(items) > SHOWN_ITEMS else ""
     return sep.join(parts) + more
 

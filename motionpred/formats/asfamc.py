@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from motionpred.errors import MotionFileError
-from motionpred.formats._common import file_errors, listed, shown, whole_number
+from motionpred.formats._common import cut, file_errors, listed, shown, whole_number
 from motionpred.formats.bvh import MAX_ROTATION_DEGREES, intrinsic_euler_to_quat, quat_to_aa
 from motionpred.motion import MAX_ROTATION, Motion, fps_problem
 from motionpred.skeleton import MAX_LENGTH, Skeleton
@@ -164,7 +164,7 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
         head = tokens[0].lower()
         if head.startswith(":"):
             if bone is not None:
-                raise MotionFileError(path, f"bone {bone.name or '?'} (begun at line {bone.line}) "
+                raise MotionFileError(path, f"bone {cut(bone.name) or '?'} (begun at line {bone.line}) "
                                       f"has no `end` before {tokens[0]}", line=line)
             section = head
             continue
@@ -253,7 +253,8 @@ def read_asf(path: str | os.PathLike) -> AsfSkeleton:
                     children.setdefault(parent, []).append(child)
         # other sections (:version, :name, :documentation, vendor extensions) say nothing we use
     if bone is not None:
-        raise MotionFileError(path, f"bone {bone.name or '?'} (begun at line {bone.line}) has no `end`")
+        raise MotionFileError(path, f"bone {cut(bone.name) or '?'} (begun at line {bone.line}) "
+                              "has no `end`")
     if root_order is None:
         raise MotionFileError(path, "no :root `order` line: the AMC's root values cannot be read")
     if not bones:
@@ -319,9 +320,9 @@ def _clean_lines(path: Path, text: str, asf: bool) -> list[tuple[int, list[str]]
     table = str.maketrans(",()", "   ") if asf else None
     out = []
     for i, raw in enumerate(text.splitlines()):
-        cut = raw.find("#")
-        if cut >= 0:
-            raw = raw[:cut]
+        comment = raw.find("#")
+        if comment >= 0:
+            raw = raw[:comment]
         if table is not None:
             raw = raw.translate(table)
         tokens = raw.split()
@@ -435,9 +436,9 @@ def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
         value_lines.append(frame_lines)
 
     for i, raw in enumerate(lines):
-        cut = raw.find("#")
-        if cut >= 0:
-            raw = raw[:cut]
+        comment = raw.find("#")
+        if comment >= 0:
+            raw = raw[:comment]
         parts = raw.split()
         if not parts:
             continue
@@ -455,7 +456,7 @@ def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
             continue
         if head.startswith(":"):
             if frame_number is not None:
-                raise MotionFileError(path, f"header keyword {head} after the first frame", line=i + 1)
+                raise MotionFileError(path, f"header keyword {cut(head)} after the first frame", line=i + 1)
             keyword = head.upper()
             if keyword == ":DEGREES":
                 in_degrees = True
@@ -475,10 +476,10 @@ def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
             raise MotionFileError(path, f"unknown bone {shown(head)}: {skel.path.name} defines "
                                   f"{listed(skel.names)}", line=i + 1)
         if len(parts) - 1 != expected[slot]:
-            raise MotionFileError(path, f"{head} has {len(parts) - 1} values in frame {frame_number}, "
+            raise MotionFileError(path, f"{cut(head)} has {len(parts) - 1} values in frame {frame_number}, "
                                   f"expected {expected[slot]} ({' '.join(slot_dofs[slot])})", line=i + 1)
         if frame_tokens[slot] is not None:
-            raise MotionFileError(path, f"{head} appears twice in frame {frame_number} (first at line "
+            raise MotionFileError(path, f"{cut(head)} appears twice in frame {frame_number} (first at line "
                                   f"{frame_lines[slot]})", line=i + 1)
         frame_tokens[slot] = parts[1:]
         frame_lines[slot] = i + 1

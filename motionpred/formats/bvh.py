@@ -47,7 +47,7 @@ from scipy.spatial.transform import Rotation
 
 from motionpred._io import atomic_path
 from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.formats._common import file_errors, listed, shown, whole_number
+from motionpred.formats._common import cut, file_errors, listed, shown, whole_number
 from motionpred.motion import MAX_FPS, MAX_ROTATION, MIN_FPS, Motion
 from motionpred.skeleton import MAX_LENGTH, Skeleton
 
@@ -270,7 +270,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
 
     def expect_open_brace(k: int, after: str) -> int:
         if k >= len(tokens) or tokens[k][0] != "{":
-            found = "the end of the HIERARCHY" if k >= len(tokens) else repr(tokens[k][0])
+            found = "the end of the HIERARCHY" if k >= len(tokens) else shown(tokens[k][0])
             line = tokens[min(k, len(tokens) - 1)][1]
             raise MotionFileError(path, f"expected '{{' after {after}, found {found}", line=line)
         return k + 1
@@ -303,8 +303,8 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             names.append(name)
             offsets.append(None)
             channels.append(())
-            k = expect_open_brace(k, f"{tok} {name}")
-            stack.append(_Block(joint=len(names) - 1, line=line, title=f"{tok} {name}"))
+            k = expect_open_brace(k, f"{tok} {cut(name)}")
+            stack.append(_Block(joint=len(names) - 1, line=line, title=f"{tok} {cut(name)}"))
         elif key == "END":
             if k + 1 >= len(tokens) or tokens[k + 1][0].upper() != "SITE":
                 raise MotionFileError(path, f"expected 'End Site', found {shown(tok)} alone", line=line)
@@ -312,7 +312,7 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
                 raise MotionFileError(path, "End Site outside a joint's block", line=line)
             owner = stack[-1].joint
             k = expect_open_brace(k + 2, "End Site")
-            stack.append(_Block(joint=-1, line=line, title=f"End Site of {names[owner]}", owner=owner))
+            stack.append(_Block(joint=-1, line=line, title=f"End Site of {cut(names[owner])}", owner=owner))
         elif key == "OFFSET":
             if not stack:
                 raise MotionFileError(path, "OFFSET outside any joint's block", line=line)
@@ -320,17 +320,17 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             if len(values) < 3 or any(v[1] != line for v in values):
                 raise MotionFileError(path, f"OFFSET needs 3 numbers on its line, found "
                                       f"{shown(lines[line - 1].strip())}", line=line)
-            stack[-1].offset = _floats(path, [v[0] for v in values], line, "OFFSET", MAX_LENGTH)
+            stack[-1].offset = _floats(path, [v[0] for v in values], line, "OFFSET")
             k += 4
         elif key == "CHANNELS":
             if not stack or stack[-1].joint < 0:
                 raise MotionFileError(path, "CHANNELS outside a joint's block (End Sites have none)",
                                       line=line)
             count_tok = tokens[k + 1][0] if k + 1 < len(tokens) else ""
-            if whole_number(count_tok) is None:
+            count = whole_number(count_tok)
+            if count is None:
                 raise MotionFileError(path, f"CHANNELS must be followed by the number of channels, "
                                       f"found {shown(count_tok)}", line=line)
-            count = int(count_tok)
             chans = []
             for name_tok, name_line in tokens[k + 2:k + 2 + count]:
                 canonical = _CHANNELS.get(name_tok.lower())
@@ -345,8 +345,8 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
                                       f"name(s): {listed(chans, sep=' ') or '(none)'}", line=line)
             positions = [c for c in chans if c in _POSITION_AXIS]
             if len(set(positions)) < len(positions):  # rotations may repeat an axis (ZXZ); positions not
-                raise MotionFileError(path, f"a position channel is listed twice: {listed(chans, sep=' ')}",
-                                      line=line)
+                raise MotionFileError(path, "a position channel is listed twice: "
+                                      f"{listed(chans, sep=' ')}", line=line)
             channels[stack[-1].joint] = tuple(chans)
             k += 2 + count
         elif tok == "}":
@@ -366,8 +366,8 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
             raise MotionFileError(path, "unbalanced braces: '{' that opens no ROOT, JOINT or End Site",
                                   line=line)
         else:
-            raise MotionFileError(path, f"unexpected {shown(tok)} in the HIERARCHY (expected ROOT, JOINT, "
-                                  "End Site, OFFSET, CHANNELS or a brace)", line=line)
+            raise MotionFileError(path, f"unexpected {shown(tok)} in the HIERARCHY (expected ROOT, "
+                                  "JOINT, End Site, OFFSET, CHANNELS or a brace)", line=line)
 
     if stack:
         block = stack[-1]
@@ -382,7 +382,8 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[BvhHierarchy, int | 
     return hierarchy, motion_index
 
 
-def _floats(path: Path, tokens: list[str], line: int, what: str, bound: float) -> np.ndarray:
+def _floats(path: Path, tokens: list[str], line: int, what: str) -> np.ndarray:
+    """Numbers that are finite and within MAX_LENGTH (OFFSETs)."""
     try:
         values = np.array([float(t) for t in tokens])
     except ValueError:
@@ -391,8 +392,8 @@ def _floats(path: Path, tokens: list[str], line: int, what: str, bound: float) -
     if not np.isfinite(values).all():
         raise MotionFileError(path, f"{what} values must be finite, found {shown(' '.join(tokens))}",
                               line=line)
-    if not (np.abs(values) <= bound).all():
-        raise MotionFileError(path, f"{what} values must lie within +-{bound:g} (MAX_LENGTH), found "
+    if not (np.abs(values) <= MAX_LENGTH).all():
+        raise MotionFileError(path, f"{what} values must lie within +-{MAX_LENGTH:g} (MAX_LENGTH), found "
                               f"{shown(' '.join(tokens))}", line=line)
     return values
 
@@ -464,7 +465,7 @@ def _channel_bounds(hierarchy: BvhHierarchy) -> np.ndarray:
 def _explain_bad_values(path: Path, lines: list[str], data_start: int, num_frames: int,
                         hierarchy: BvhHierarchy) -> None:
     """Find the first problem in the MOTION block, line by line, and raise it."""
-    labels = [f"{name} {chan}" for name, chans in zip(hierarchy.names, hierarchy.channels)
+    labels = [f"{cut(name)} {chan}" for name, chans in zip(hierarchy.names, hierarchy.channels)
               for chan in chans]  # (C,) what each column is, for messages
     bounds = _channel_bounds(hierarchy)  # (C,)
     frame = 0
