@@ -3,18 +3,32 @@
 Every value is used somewhere; an unknown key raises, listing the known ones. Model
 hyper-parameters live in `model.params` and are checked against the chosen model's own Config
 dataclass, so `--set model.hidden=128` works for any model that has a `hidden` field.
+
+A configuration is built once (`load_config`, `Config.from_dict`) and checked once at the end of
+building (`Config.validate`): every value's type and range, the model's hyper-parameters against
+its Config dataclass. A bad value raises MotionpredError naming the key (``config optim.lr``) or
+the command-line flag that set it (``--lr``), what was expected and what was found.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping, Sequence
 
-from motionpred import losses
+import torch
+
+from motionpred import kinematics, losses, models, representations
 from motionpred.errors import MotionpredError
+
+OPTIMIZERS = ("adam", "adamw", "sgd", "noam")
+# torch device types that training and prediction can run on ("auto" picks cuda when present)
+DEVICE_TYPES = ("cpu", "cuda", "mps")
+# numpy's default_rng takes any non-negative seed, torch.manual_seed at most 2**64 - 1
+MAX_SEED = 2 ** 64 - 1
 
 
 @dataclass
@@ -68,15 +82,191 @@ class Config:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Config":
+    def from_dict(cls, d: dict, validate: bool = True) -> "Config":
         cfg = cls()
         _merge(cfg, d, "")
-        return cfg
+        return cfg.validate() if validate else cfg
+
+    def validate(self, labels: Mapping[str, str | None] | None = None) -> "Config":
+        """Check every value's type and range; MotionpredError names the first bad one. Returns self.
+
+        labels: how the user gave a key, e.g. {"optim.lr": "--lr"}; a label covers the keys below
+        it ({"loss": "--loss"} names loss.outlier.vel "--loss outlier.vel"); None or a key not
+        covered reads "config KEY"."""
+        check = _Checks(labels or {})
+        check.types(self, "")
+        d, o, t = self.data, self.optim, self.train
+        check.choice("data.representation", d.representation, tuple(representations.JOINT_DIM))
+        check.integer("data.train_stride", d.train_stride, at_least=1)
+        check.number("data.train_fraction", d.train_fraction, above=0, at_most=1)
+        _check_model(self.model, check)
+        check.choice("loss.base", self.loss.base, losses.BASE_LOSSES)
+        for name in losses.TERMS:
+            term = getattr(self.loss, name)
+            if term is None:
+                continue
+            key = f"loss.{name}"
+            for weight in losses.QUANTITIES:
+                check.number(f"{key}.{weight}", getattr(term, weight), at_least=0)
+            check.choice(f"{key}.kin", term.kin, kinematics.KINEMATICS)
+            check.number(f"{key}.lo", term.lo, at_least=0, at_most=100)
+            check.number(f"{key}.hi", term.hi, at_least=0, at_most=100)
+            if term.hi < term.lo:
+                check.fail(f"{key}.hi", f"a percentile >= lo ({_bound(term.lo)})", term.hi)
+            check.number(f"{key}.k", term.k, at_least=0)
+            check.number(f"{key}.max_delta", term.max_delta, above=0)
+        check.choice("optim.name", o.name, OPTIMIZERS)
+        check.number("optim.lr", o.lr, above=0)
+        check.number("optim.weight_decay", o.weight_decay, at_least=0)
+        check.number("optim.momentum", o.momentum, at_least=0, below=1)
+        check.integer("optim.warmup", o.warmup, at_least=1)
+        check.number("optim.grad_clip", o.grad_clip, at_least=0)
+        check.integer("train.epochs", t.epochs, at_least=1)
+        check.integer("train.batch_size", t.batch_size, at_least=1)
+        if t.max_minutes is not None:
+            check.number("train.max_minutes", t.max_minutes, above=0)
+        check.integer("train.seed", t.seed, at_least=0, at_most=MAX_SEED)
+        check.device("train.device", t.device)
+        check.integer("train.patience", t.patience, at_least=1)
+        check.number("train.teacher_forcing_until", t.teacher_forcing_until, at_least=0, at_most=1)
+        check.integer("train.threads", t.threads, at_least=0)
+        check.integer("train.eval_batch_size", t.eval_batch_size, at_least=1)
+        return self
+
+
+def _show(value: Any) -> str:
+    """A found value as the user would write it: nan, inf, 'text', [1]."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    return repr(value)
+
+
+def _bound(value: float) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+class _Checks:
+    """Type and range checks whose errors name a key as the user gave it."""
+
+    def __init__(self, labels: Mapping[str, str | None]):
+        self.labels = labels
+
+    def label(self, key: str) -> str:
+        parts = key.split(".")
+        for n in range(len(parts), 0, -1):
+            prefix = ".".join(parts[:n])
+            if prefix in self.labels:
+                flag = self.labels[prefix]
+                if flag is None:
+                    break
+                rest = ".".join(parts[n:])
+                return f"{flag} {rest}" if rest else flag
+        return f"config {key}"
+
+    def fail(self, key: str, expected: str, value: Any) -> None:
+        raise MotionpredError(f"{self.label(key)}: expected {expected}, got {_show(value)}")
+
+    def types(self, obj: Any, prefix: str) -> None:
+        """Every field of a config dataclass (and of its nested ones) against its annotation."""
+        for f in fields(obj):
+            value = getattr(obj, f.name)
+            if is_dataclass(value):
+                self.types(value, f"{prefix}{f.name}.")
+            elif value is not None or "None" not in str(f.type):
+                self.typed(f"{prefix}{f.name}", value, f.type)
+
+    def typed(self, key: str, value: Any, annotation: Any) -> None:
+        text = str(annotation)
+        if value is None and "None" in text:
+            return
+        if "bool" in text:
+            ok, expected = isinstance(value, bool), "true or false"
+        elif "int" in text:
+            ok, expected = isinstance(value, int) and not isinstance(value, bool), "an integer"
+        elif "float" in text:
+            ok, expected = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+        elif "str" in text:
+            ok, expected = isinstance(value, str), "a string"
+        elif "dict" in text:
+            ok, expected = isinstance(value, dict), "a table"
+        else:
+            return
+        if not ok:
+            self.fail(key, expected + (" or null" if "None" in text else ""), value)
+
+    def integer(self, key: str, value: Any, at_least: int | None = None, at_most: int | None = None) -> None:
+        if at_least is not None and at_most is not None:
+            expected = f"an integer in [{at_least}, {at_most}]"
+        elif at_least is not None:
+            expected = f"an integer >= {at_least}"
+        else:
+            expected = f"an integer <= {at_most}"
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        if not ok or (at_least is not None and value < at_least) or (at_most is not None and value > at_most):
+            self.fail(key, expected, value)
+
+    def number(self, key: str, value: Any, above: float | None = None, at_least: float | None = None,
+               below: float | None = None, at_most: float | None = None) -> None:
+        low = (f"({_bound(above)}" if above is not None else f"[{_bound(at_least)}"
+               if at_least is not None else None)
+        high = (f"{_bound(below)})" if below is not None else f"{_bound(at_most)}]"
+                if at_most is not None else None)
+        if low and high:
+            expected = f"a number in {low}, {high}"
+        elif low:
+            expected = f"a finite number {'>' if above is not None else '>='} {low[1:]}"
+        else:
+            expected = f"a finite number {'<' if below is not None else '<='} {high[:-1]}"
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if ok:
+            ok = ((above is None or value > above) and (at_least is None or value >= at_least)
+                  and (below is None or value < below) and (at_most is None or value <= at_most))
+        if not ok:
+            self.fail(key, expected, value)
+
+    def choice(self, key: str, value: Any, options: Sequence[str]) -> None:
+        if value not in options or not isinstance(value, str):
+            self.fail(key, f"one of {', '.join(options)}", value)
+
+    def device(self, key: str, value: Any) -> None:
+        check_device(value, self.label(key))
+
+
+def check_device(name: Any, label: str = "device") -> str:
+    """A device name training or prediction can use: auto, or one torch.device reads as cpu, cuda
+    or mps (availability is checked when the device is chosen). MotionpredError naming `label`."""
+    try:
+        ok = name == "auto" or isinstance(name, str) and torch.device(name).type in DEVICE_TYPES
+    except RuntimeError:  # torch's "Invalid device string"
+        ok = False
+    if not ok:
+        raise MotionpredError(f"{label}: expected auto, cpu, cuda, cuda:N or mps, got {_show(name)}")
+    return name
+
+
+def _check_model(model: ModelConfig, check: _Checks) -> None:
+    """The model's name against the registry, its params against the fields and types of its Config
+    dataclass, then that dataclass's own checks of the values (e.g. heads dividing hidden)."""
+    if model.name not in models.MODELS:
+        check.fail("model.name", f"one of {', '.join(models.names())}", model.name)
+    cls = models.config_class(model.name)
+    known = {f.name: f for f in fields(cls)}
+    for key, value in model.params.items():
+        if key not in known:
+            raise MotionpredError(f"{check.label('model.params.' + str(key))}: model {model.name!r} has no "
+                                  f"such hyper-parameter; known: {', '.join(known) or '(none)'}")
+        check.typed(f"model.params.{key}", value, known[key].type)
+    try:
+        cls(**model.params)
+    except (TypeError, ValueError) as err:  # the model Config's own checks of its values
+        raise MotionpredError(f"{check.label('model.params')}: model {model.name!r}: {err}") from None
 
 
 def _merge(obj: Any, d: dict, prefix: str) -> None:
     if not isinstance(d, dict):
-        raise MotionpredError(f"config {prefix or 'root'}: expected a table, got {d!r}")
+        raise MotionpredError(f"config {prefix.rstrip('.') or 'root'}: expected a table, got {_show(d)}")
     known = {f.name: f for f in fields(obj)}
     for key, value in d.items():
         where = f"{prefix}{key}"
@@ -88,35 +278,47 @@ def _merge(obj: Any, d: dict, prefix: str) -> None:
             if value is None:
                 setattr(obj, key, None)
                 continue
+            if not isinstance(value, dict):
+                raise MotionpredError(f"config {where}: expected a table (of {', '.join(_TERM_FIELDS)}) "
+                                      f"or null, got {_show(value)}")
             term = current or losses.TermConfig()
             for k, v in value.items():
+                if k in _TERM_FIELDS:  # typed first: set_term_value takes only numbers and strings
+                    v = _coerce(v, getattr(term, k), _TERM_FIELDS[k], f"{where}.{k}")
+                    _Checks({}).typed(f"{where}.{k}", v, _TERM_FIELDS[k])
                 term = losses.set_term_value(term, k, v, where=f"config {where}")
             setattr(obj, key, term)
         elif is_dataclass(current):
             _merge(current, value, where + ".")
         elif key == "params":
+            if not isinstance(value, dict):
+                raise MotionpredError(f"config {where}: expected a table of the model's hyper-parameters, "
+                                      f"got {_show(value)}")
             setattr(obj, key, dict(value))
         else:
             setattr(obj, key, _coerce(value, current, known[key].type, where))
 
 
+_TERM_FIELDS = {f.name: f.type for f in fields(losses.TermConfig)}
+
+
 def _coerce(value: Any, current: Any, annotation: Any, where: str) -> Any:
-    """Convert a value (from a file or a --set string) to the type of the field."""
+    """Convert a value (from a file or a --set string) to the type of the field. Values of another
+    type are left as they are, for `Config.validate` to name."""
     text = str(annotation)
     if isinstance(value, str):
         if value.lower() in ("none", "null") and "None" in text:
             return None
-        try:
-            if "bool" in text:
-                if value.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
-                    raise ValueError("expected true/false")
-                return value.lower() in ("1", "true", "yes", "on")
-            if "int" in text:
-                return int(value)
-            if "float" in text:
-                return float(value)
-        except ValueError as err:
-            raise MotionpredError(f"config {where}: bad value {value!r} ({err})") from None
+        if "bool" in text:
+            if value.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+                raise MotionpredError(f"config {where}: bad value {value!r}, expected true or false")
+            return value.lower() in ("1", "true", "yes", "on")
+        for kind, convert, expected in (("int", int, "an integer"), ("float", float, "a number")):
+            if kind in text:
+                try:
+                    return convert(value)
+                except ValueError:
+                    raise MotionpredError(f"config {where}: bad value {value!r}, expected {expected}") from None
         return value
     if "float" in text and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
@@ -131,10 +333,11 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def apply_override(cfg: Config, assignment: str) -> None:
-    """Apply one `a.b.c=value` override in place."""
+def apply_override(cfg: Config, assignment: str) -> str:
+    """Apply one `a.b.c=value` override in place; returns the key set (model.hidden reads
+    model.params.hidden). The value is checked by `Config.validate`, once the config is built."""
     key, eq, value = assignment.partition("=")
-    if not eq or not key:
+    if not eq or not key.strip():
         raise MotionpredError(f"--set expects key=value, got {assignment!r}")
     path = key.strip().split(".")
     if path[0] == "model" and len(path) == 2 and path[1] not in ("name", "params"):
@@ -142,15 +345,23 @@ def apply_override(cfg: Config, assignment: str) -> None:
     nested: Any = parse_value(value.strip())
     if path[:2] == ["model", "params"] and len(path) == 3:
         cfg.model.params[path[2]] = nested
-        return
+    else:
+        _set(cfg, path, nested)
+    return ".".join(path)
+
+
+def _set(cfg: Config, path: Sequence[str], value: Any) -> None:
     for part in reversed(path):
-        nested = {part: nested}
-    _merge(cfg, nested, "")
+        value = {part: value}
+    _merge(cfg, value, "")
 
 
-def load_config(path: str | os.PathLike | None, overrides: list[str] = ()) -> Config:
-    """A Config from an optional JSON/TOML file, then `key=value` overrides in order."""
-    cfg = Config()
+def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] = (), *,
+                flags: Mapping[str, tuple[str, Any]] | None = None, base: dict | None = None) -> Config:
+    """A validated Config: `base` (a Config.to_dict(), e.g. a checkpoint's) or the defaults, then an
+    optional JSON/TOML file, then `flags` ({"optim.lr": ("--lr", 0.01)}: values the command line
+    gave, named by their flag in errors), then `key=value` overrides in order."""
+    cfg = Config.from_dict(base, validate=False) if base is not None else Config()
     if path:
         path = Path(path)
         if not path.is_file():
@@ -166,6 +377,10 @@ def load_config(path: str | os.PathLike | None, overrides: list[str] = ()) -> Co
         except (ValueError, ImportError) as err:
             raise MotionpredError(f"{path}: cannot parse config ({err})") from None
         _merge(cfg, data, "")
+    labels: dict[str, str | None] = {}
+    for key, (flag, value) in (flags or {}).items():
+        _set(cfg, key.split("."), value)
+        labels[key] = flag
     for item in overrides:
-        apply_override(cfg, item)
-    return cfg
+        labels[apply_override(cfg, item)] = None  # a --set names its key, even over a flag
+    return cfg.validate(labels)

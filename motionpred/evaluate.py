@@ -26,6 +26,7 @@ from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionpredError
 from motionpred.formats import skeletons
 from motionpred.predict import Predictor
+from motionpred.skeleton import Skeleton
 
 PLAUSIBILITY_PERCENTILES = (1.0, 99.0)
 
@@ -33,6 +34,60 @@ PLAUSIBILITY_PERCENTILES = (1.0, 99.0)
 def default_horizons(tgt_len: int) -> tuple[int, ...]:
     """The quarters of the prediction length: (6, 12, 18, 24) for 24 frames, (3, 5, 8, 10) for 10."""
     return tuple(sorted({max(1, math.floor(tgt_len * q / 4 + 0.5)) for q in (1, 2, 3, 4)}))
+
+
+def check_horizons(horizons: Sequence[int], tgt_len: int, name: str = "horizons") -> list[int]:
+    """The horizons as a list, each a distinct frame 1..tgt_len of the prediction; MotionpredError
+    naming `name` (e.g. the flag --horizons) otherwise."""
+    expected = f"distinct frames in 1..{tgt_len} (the prediction length)"
+    horizons = list(horizons)
+    if not horizons:
+        raise MotionpredError(f"{name}: expected {expected}, got none")
+    for h in horizons:
+        if isinstance(h, bool) or not isinstance(h, (int, np.integer)) or not 1 <= h <= tgt_len:
+            raise MotionpredError(f"{name}: expected {expected}, got {h!r}")
+    if len(set(horizons)) != len(horizons):
+        raise MotionpredError(f"{name}: expected {expected}, got {', '.join(map(str, horizons))}")
+    return [int(h) for h in horizons]
+
+
+def parse_horizons(text: str, tgt_len: int, name: str = "--horizons") -> list[int]:
+    """"6,12,24" -> [6, 12, 24], checked against the prediction length."""
+    try:
+        horizons = [int(h) for h in text.split(",")]
+    except ValueError:
+        raise MotionpredError(f"{name}: expected frames in 1..{tgt_len}, comma-separated, got {text!r}") from None
+    return check_horizons(horizons, tgt_len, name)
+
+
+def check_joints(joints: Sequence[int], num_joints: int, name: str = "joints") -> list[int]:
+    """The joints as a list of distinct indices 0..num_joints-1; MotionpredError naming `name` otherwise."""
+    expected = f"distinct joint indices in 0..{num_joints - 1} or joint names"
+    joints = list(joints)
+    if not joints:
+        raise MotionpredError(f"{name}: expected {expected}, got none")
+    for j in joints:
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 0 <= j < num_joints:
+            raise MotionpredError(f"{name}: expected {expected}, got {j!r}")
+    if len(set(joints)) != len(joints):
+        raise MotionpredError(f"{name}: expected {expected}, got {', '.join(map(str, joints))}")
+    return [int(j) for j in joints]
+
+
+def parse_joints(text: str, skeleton: Skeleton, name: str = "--joints") -> list[int] | None:
+    """"all" -> None (every joint); "3,LeftArm" -> their indices, names looked up in the skeleton."""
+    if text.strip() == "all":
+        return None
+    joints = []
+    for item in (t.strip() for t in text.split(",")):
+        try:
+            joints.append(int(item))
+        except ValueError:
+            try:
+                joints.append(skeleton.index(item))
+            except MotionpredError as err:
+                raise MotionpredError(f"{name}: {err}") from None
+    return check_joints(joints, len(skeleton), name)
 
 
 def default_joints(data: PreparedData) -> list[int] | None:
@@ -121,6 +176,10 @@ def evaluate(predictor: Predictor, data: PreparedData, split: str = "test", hori
     """The full report for one split: overall and per action."""
     if joints == "default":
         joints = default_joints(data)
+    elif joints is not None:
+        joints = check_joints(joints, data.num_joints)
+    if horizons is not None:
+        horizons = check_horizons(horizons, data.tgt_len)
     dset = WindowDataset(data, split)
     p = run_model(predictor, dset, batch_size, progress, bf16)
     report = {"model": predictor.name, "split": split, "horizons": list(horizons or default_horizons(data.tgt_len)),
