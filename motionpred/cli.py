@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Callable, Sequence
@@ -51,7 +52,8 @@ def _prepare_config(args: argparse.Namespace):
 def cmd_prepare(args: argparse.Namespace) -> int:
     from motionpred.dataset import prepare
 
-    summary = prepare(args.sources, args.out, _prepare_config(args), progress=not args.quiet)
+    summary = prepare(args.sources, args.out, _prepare_config(args), progress=not args.quiet,
+                      overwrite=args.overwrite)
     _print_summary(summary.rows)
     print(f"\ntraining windows dropped by the {args.max_jump} rad jump filter: {summary.dropped_windows}")
     _print_skipped(summary.skipped)
@@ -74,7 +76,7 @@ def _print_skipped(skipped: list[dict]) -> None:
     if skipped:
         print(f"\nskipped {len(skipped)} file(s):")
         for s in skipped:
-            print(f"  {s['reason']}")
+            print(f"  {s['path']}: {s['reason']}")
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -98,57 +100,85 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_positive(flag: str, value: float | None) -> None:
+    """A float option, when given, is finite and > 0 (argparse's float() takes nan and inf)."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise MotionpredError(f"{flag}: expected a finite number > 0, got {value!r}")
+
+
+def _check_at_least(flag: str, value: int | None, lowest: int) -> None:
+    if value is not None and value < lowest:
+        raise MotionpredError(f"{flag}: expected an integer >= {lowest}, got {value}")
+
+
 def cmd_convert(args: argparse.Namespace) -> int:
     from motionpred import formats
 
+    _check_positive("--fps", args.fps)
     motion = formats.load(args.input, format=args.format)
-    if args.fps:
+    if args.fps is not None:
         motion = motion.resample(args.fps)
     formats.save(motion, args.out)
     print(f"{args.out}: {motion.num_frames} frames, {motion.num_joints} joints, {motion.fps:g} fps")
     return 0
 
 
-def _train_config(args: argparse.Namespace):
+# The options of `train` and `sweep` that set a config value: (flag, argparse dest, config key).
+TRAIN_FLAGS = (("--data", "data", "data.path"), ("--model", "model", "model.name"), ("--loss", "loss", "loss"),
+               ("--epochs", "epochs", "train.epochs"), ("--max-minutes", "max_minutes", "train.max_minutes"),
+               ("--batch-size", "batch_size", "train.batch_size"), ("--lr", "lr", "optim.lr"),
+               ("--optimizer", "optimizer", "optim.name"), ("--seed", "seed", "train.seed"),
+               ("--device", "device", "train.device"), ("--representation", "representation", "data.representation"),
+               ("--bf16", "bf16", "train.bf16"))
+# What a resumed run may change: its budget. Everything else is the checkpoint's.
+RESUME_FLAGS = ("--epochs", "--max-minutes")
+
+
+def _train_flags(args: argparse.Namespace) -> dict:
+    """{config key: (flag, value)} for the config flags given on the command line."""
+    from dataclasses import asdict
+
     from motionpred import losses
+
+    flags = {}
+    for flag, dest, key in TRAIN_FLAGS:
+        value = getattr(args, dest)
+        if value is None or value is False:  # not given (--bf16 is a switch)
+            continue
+        if dest == "loss":
+            try:
+                value = asdict(losses.parse_loss(value))
+            except MotionpredError as err:
+                raise MotionpredError(f"--loss: {err}") from None
+        flags[key] = (flag, value)
+    return flags
+
+
+def _train_config(args: argparse.Namespace, validate: bool = True):
     from motionpred.config import load_config
 
-    cfg = load_config(args.config)
-    # explicit flags win over the config file; --set wins over both
-    if args.data:
-        cfg.data.path = args.data
-    if args.model:
-        cfg.model.name = args.model
-    if args.loss:
-        cfg.loss = losses.parse_loss(args.loss)
-    for flag, section, key in (("epochs", "train", "epochs"), ("max_minutes", "train", "max_minutes"),
-                               ("batch_size", "train", "batch_size"), ("lr", "optim", "lr"),
-                               ("optimizer", "optim", "name"), ("seed", "train", "seed"),
-                               ("device", "train", "device"), ("representation", "data", "representation")):
-        value = getattr(args, flag)
-        if value is not None:
-            setattr(getattr(cfg, section), key, value)
-    if args.bf16:
-        cfg.train.bf16 = True
-    from motionpred.config import apply_override
-
-    for item in args.set or []:
-        apply_override(cfg, item)
-    return cfg
+    # explicit flags win over the config file; --set wins over both; checked once, when built
+    # (a sweep's base is checked combined with each combination of its grid instead)
+    return load_config(args.config, args.set or [], flags=_train_flags(args), validate=validate)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from motionpred.train import train
+    from motionpred.train import check_resumable, train
 
     if args.resume:
         from motionpred.checkpoint import load_checkpoint
-        from motionpred.config import Config
+        from motionpred.config import load_config
 
-        cfg = Config.from_dict(load_checkpoint(Path(args.resume) / "last.pt")["config"])
-        if args.epochs is not None:
-            cfg.train.epochs = args.epochs
-        if args.max_minutes is not None:
-            cfg.train.max_minutes = args.max_minutes
+        given = [flag for flag, dest, _ in TRAIN_FLAGS if flag not in RESUME_FLAGS
+                 and getattr(args, dest) is not None and getattr(args, dest) is not False]
+        given += [flag for flag, value in (("--out", args.out), ("--config", args.config), ("--set", args.set))
+                  if value]
+        if given:
+            raise MotionpredError(f"--resume: a resumed run keeps its configuration; only "
+                                  f"{' and '.join(RESUME_FLAGS)} may be given with it, got {', '.join(given)}")
+        flags = {key: value for key, value in _train_flags(args).items() if value[0] in RESUME_FLAGS}
+        check_resumable(args.resume)  # in use, or stopped before a checkpoint: say so, not "not found"
+        cfg = load_config(base=load_checkpoint(Path(args.resume) / "last.pt")["config"], flags=flags)
         result = train(cfg, args.resume, resume=True, progress=not args.quiet)
     else:
         if not args.out:
@@ -208,10 +238,12 @@ def print_report(reports: list[dict]) -> None:
 
 
 def _load_predictor(run: str | None, model: str | None, data, device: str):
+    from motionpred.config import check_device
     from motionpred.evaluate import zero_velocity_predictor
     from motionpred.predict import Predictor
     from motionpred.train import choose_device
 
+    check_device(device, "--device")
     if run:
         return Predictor.from_checkpoint(run, device=choose_device(device))
     if model == "zero_velocity":
@@ -224,14 +256,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     from motionpred._io import atomic_write_text
     from motionpred.dataset import PreparedData
-    from motionpred.evaluate import evaluate
+    from motionpred.evaluate import evaluate, parse_horizons, parse_joints
 
     data = PreparedData(args.data)
-    joints = "default"
-    if args.joints:
-        joints = None if args.joints == "all" else [data.skeleton.index(n) if not n.isdigit() else int(n)
-                                                    for n in args.joints.split(",")]
-    horizons = [int(h) for h in args.horizons.split(",")] if args.horizons else None
+    joints = parse_joints(args.joints, data.skeleton) if args.joints else "default"
+    horizons = parse_horizons(args.horizons, data.tgt_len) if args.horizons else None
     reports = []
     runs = args.runs or [None]
     for run in runs:
@@ -278,6 +307,16 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise MotionpredError("render needs --data DIR (with --window K) or --input FILE")
     if args.model and args.model != "zero_velocity":
         raise MotionpredError(f"--model {args.model}: only zero_velocity needs no run; pass a RUN folder")
+    _check_positive("--size", args.size)
+    for flag, value, lowest in (("--columns", args.columns, 1), ("--observed", args.observed, 1),
+                                ("--start", args.start, 0)):
+        _check_at_least(flag, value, lowest)
+    try:
+        windows = [int(w) for w in args.window.split(",")]
+    except ValueError:
+        windows = []
+    if not windows or min(windows) < 0:
+        raise MotionpredError(f"--window: expected window indices >= 0, comma-separated, got {args.window!r}")
     data = PreparedData(args.data) if args.data else None
     predictors = []
     for run in args.runs:
@@ -290,10 +329,6 @@ def cmd_render(args: argparse.Namespace) -> int:
         predictors.append(_load_predictor(None, args.model, data, args.device))
     if not predictors:
         raise MotionpredError("render needs a RUN folder or --model zero_velocity")
-    try:
-        windows = [int(w) for w in args.window.split(",")]
-    except ValueError:
-        raise MotionpredError(f"--window expects integers, comma-separated, got {args.window!r}") from None
     if args.input and args.window != "0":
         raise MotionpredError("--window selects windows of --data; with --input use --start")
     count = len(predictors) * (1 if args.input else len(windows))
@@ -352,6 +387,13 @@ def cmd_plot_joint(args: argparse.Namespace) -> int:
     from motionpred import plots
     from motionpred.dataset import PreparedData
 
+    if not (math.isfinite(args.k) and args.k >= 0):
+        raise MotionpredError(f"--k: expected a finite number >= 0, got {args.k!r}")
+    for flag, value in (("--lo", args.lo), ("--hi", args.hi)):
+        if not 0 <= value <= 100:  # nan fails too
+            raise MotionpredError(f"{flag}: expected a percentile in [0, 100], got {value!r}")
+    if args.hi <= args.lo:
+        raise MotionpredError(f"--hi: expected a percentile > --lo ({args.lo:g}), got {args.hi!r}")
     out = plots.plot_joint(PreparedData(args.data), args.joint, args.axis, args.out, clip=args.clip,
                            frames=args.frames, k=args.k, lo=args.lo, hi=args.hi, kin=args.kin)
     print(out)
@@ -376,7 +418,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from motionpred import sweep
 
     axes = [sweep.parse_grid(g) for g in args.grid]
-    result = sweep.run_sweep(_train_config(args), axes, args.out, progress=not args.quiet)
+    result = sweep.run_sweep(_train_config(args, validate=False), axes, args.out, progress=not args.quiet)
     columns, flat = sweep.summary_table(result.keys, result.rows)
     shown = [c for c in columns if not c.startswith(("val_mae@", "test_mae@")) or
              c.endswith("@" + (sweep.last_horizon(result.rows) or ""))]
@@ -388,10 +430,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------------------------
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad option reported on one line like every other user error (no usage block)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USER_ERROR, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from motionpred import __version__
 
-    parser = argparse.ArgumentParser(prog="motionpred", description="Human motion prediction with "
+    parser = _Parser(prog="motionpred", description="Human motion prediction with "
                                      "kinematic constrained losses.")
     parser.add_argument("--version", action="version", version=f"motionpred {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -424,6 +473,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-window", type=int, help="evaluation window length (overrides the preset)")
     p.add_argument("--eval-stride", type=int, help="evaluation window stride (overrides the preset)")
     p.add_argument("--strict", action="store_true", help="fail on the first unreadable file")
+    p.add_argument("--overwrite", action="store_true", help="write into an --out folder that is not a "
+                   "prepared folder (only prepare's own files there are replaced; a prepared folder is "
+                   "replaced without it)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_prepare)
 
@@ -434,9 +486,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("convert", help="convert a mocap file (.npz or .bvh out)")
     p.add_argument("input")
     p.add_argument("--out", required=True, help="output file; the format follows the extension")
+    _add_overwrite(p)
     p.add_argument("--format", help="force the input reader")
     p.add_argument("--fps", type=float, help="resample to this frame rate")
-    p.set_defaults(func=cmd_convert)
+    p.set_defaults(func=cmd_convert, outputs=('out',))
 
     p = sub.add_parser("train", help="train a model on a prepared folder")
     p.add_argument("--out", help="run folder to create")
@@ -455,16 +508,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", action="store_true", help="add zero_velocity to the table")
     p.add_argument("--device", default="auto")
     p.add_argument("--json", help="write the report as JSON")
+    _add_overwrite(p, "--json")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_evaluate)
+    p.set_defaults(func=cmd_evaluate, outputs=('json',))
 
     p = sub.add_parser("predict", help="continue a mocap file with a trained model")
     p.add_argument("run", metavar="RUN")
     p.add_argument("input", metavar="INPUT")
     p.add_argument("--out", required=True, help="OUT.bvh or OUT.npz")
+    _add_overwrite(p)
     p.add_argument("--format", help="force the input reader")
     p.add_argument("--only-prediction", action="store_true", help="write only the predicted frames")
-    p.set_defaults(func=cmd_predict)
+    p.set_defaults(func=cmd_predict, outputs=('out',))
 
     p = sub.add_parser("models", help="list the registered models and their hyper-parameters")
     p.set_defaults(func=cmd_models)
@@ -491,7 +546,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", type=float, default=4.0, help="inches per panel (at 100 dpi; default 4)")
     p.add_argument("--device", default="auto")
     p.add_argument("--out", required=True, help="F.gif (or F.mp4 when ffmpeg is installed)")
-    p.set_defaults(func=cmd_render)
+    _add_overwrite(p)
+    p.set_defaults(func=cmd_render, outputs=('out',))
 
     p = sub.add_parser("plot", help="figures: training curves, error per horizon, a joint's kinematics, sweeps")
     plot = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
@@ -500,7 +556,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--labels", help="comma-separated legend labels (default: the folder names)")
     q.add_argument("--x", default="epoch", choices=["epoch", "minutes"], help="horizontal axis")
     q.add_argument("--out", required=True, help="F.png or F.svg")
-    q.set_defaults(func=cmd_plot_curves)
+    _add_overwrite(q)
+    q.set_defaults(func=cmd_plot_curves, outputs=('out',))
     q = plot.add_parser("horizon", help="MAE against prediction horizon, with the zero-velocity baseline")
     q.add_argument("runs", nargs="*", metavar="RUN")
     q.add_argument("--data", required=True, help="prepared folder")
@@ -509,7 +566,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--no-baseline", action="store_true", help="leave zero-velocity out")
     q.add_argument("--device", default="auto")
     q.add_argument("--out", required=True, help="F.png or F.svg")
-    q.set_defaults(func=cmd_plot_horizon)
+    _add_overwrite(q)
+    q.set_defaults(func=cmd_plot_horizon, outputs=('out',))
     q = plot.add_parser("joint", help="a joint's angle, velocity and acceleration against the training "
                         "statistics the kinematic losses use")
     q.add_argument("--data", required=True, help="prepared folder")
@@ -523,12 +581,14 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--hi", type=float, default=99.0, help="upper percentile bound (default 99)")
     q.add_argument("--kin", default="aa", help="aa (axis-angle differences) or rot (relative rotations)")
     q.add_argument("--out", required=True, help="F.png or F.svg")
-    q.set_defaults(func=cmd_plot_joint)
+    _add_overwrite(q)
+    q.set_defaults(func=cmd_plot_joint, outputs=('out',))
     q = plot.add_parser("sweep", help="the metric against each swept value")
     q.add_argument("sweep_dir", metavar="SWEEP_DIR")
     q.add_argument("--metric", default="val_mae", choices=["val_mae", "test_mae"])
     q.add_argument("--out", help="F.png or F.svg (default: SWEEP_DIR/sweep.png)")
-    q.set_defaults(func=cmd_plot_sweep)
+    _add_overwrite(q)
+    q.set_defaults(func=cmd_plot_sweep, outputs=('out',))
 
     p = sub.add_parser("sweep", help="train and evaluate every combination of a hyper-parameter grid",
                        description="Train every combination of the --grid values (resumable), evaluate "
@@ -541,6 +601,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train_options(p)
     p.set_defaults(func=cmd_sweep)
     return parser
+
+
+def _add_overwrite(p: argparse.ArgumentParser, option: str = "--out") -> None:
+    p.add_argument("--overwrite", action="store_true", help=f"replace the file {option} names if it exists")
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Before any work: the files a command will write must not cost the user anything (a folder is
+    never replaced by a file, an existing file only with --overwrite)."""
+    from motionpred._io import check_output_file
+
+    for name in getattr(args, "outputs", ()):
+        path = getattr(args, name, None)
+        if path:
+            check_output_file(path, overwrite=args.overwrite, option=f"--{name}")
 
 
 def _add_train_options(p: argparse.ArgumentParser) -> None:
@@ -577,12 +652,16 @@ def cmd_models(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 prints escaped
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     func: Callable[[argparse.Namespace], int] = args.func
     try:
+        _check_outputs(args)
         return func(args)
     except MotionpredError as err:
         print(f"motionpred {args.command}: error: {err}", file=sys.stderr)

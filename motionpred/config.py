@@ -357,10 +357,14 @@ def _set(cfg: Config, path: Sequence[str], value: Any) -> None:
 
 
 def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] = (), *,
-                flags: Mapping[str, tuple[str, Any]] | None = None, base: dict | None = None) -> Config:
+                flags: Mapping[str, tuple[str, Any]] | None = None, base: dict | None = None,
+                validate: bool = True) -> Config:
     """A validated Config: `base` (a Config.to_dict(), e.g. a checkpoint's) or the defaults, then an
     optional JSON/TOML file, then `flags` ({"optim.lr": ("--lr", 0.01)}: values the command line
-    gave, named by their flag in errors), then `key=value` overrides in order."""
+    gave, named by their flag in errors), then `key=value` overrides in order.
+
+    validate=False: the types are checked as values are set, the ranges are left to the caller
+    (a sweep's base config, which each combination completes)."""
     cfg = Config.from_dict(base, validate=False) if base is not None else Config()
     if path:
         path = Path(path)
@@ -383,4 +387,4 @@ def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] 
         labels[key] = flag
     for item in overrides:
         labels[apply_override(cfg, item)] = None  # a --set names its key, even over a flag
-    return cfg.validate(labels)
+    return cfg.validate(labels) if validate else cfg

@@ -21,8 +21,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import math
 import os
 import re
+import shutil
+import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -32,12 +36,18 @@ import torch
 from tqdm.auto import tqdm
 
 from motionpred import formats, kinematics
-from motionpred._io import atomic_dir
+from motionpred._io import TEMPORARY_NAME, atomic_dir, make_parent_folder, remove_stale_temporaries, sibling_lock
 from motionpred.errors import MotionFileError, MotionpredError
 from motionpred.motion import Motion
 from motionpred.skeleton import Skeleton
 
+log = logging.getLogger(__name__)
+
 META_VERSION = 1
+# meta.json's "format": what marks a folder as prepare's own output, which prepare may replace
+META_FORMAT = "motionpred-prepared"
+# The files prepare writes into its folder; a folder holding anything else is not prepare's alone.
+PREPARED_FILES = ("meta.json", "rotations.npy", "translations.npy")
 SPLITS = ("train", "validation", "test")
 # Folder names that put a file in a split ("layout" splitting).
 LAYOUT_NAMES = {"train": "train", "training": "train", "val": "validation", "valid": "validation",
@@ -50,6 +60,7 @@ PERCENTILES = tuple(range(101))  # 0..100, so any lower/upper bound pair can be 
 # are normalised with std 1 instead of blowing up.
 STD_FLOOR = 1e-4
 EVAL_PRESETS = {"protocol": None, "fairmotion": (180, 120)}  # None: (src_len + tgt_len, 30)
+SPLIT_MODES = ("auto", "layout", "hash", "lists")
 PROTOCOL_EVAL_STRIDE = 30
 
 
@@ -68,6 +79,59 @@ class PrepareConfig:
     eval_window: int | None = None  # overrides the preset's window length
     eval_stride: int | None = None  # overrides the preset's stride
     strict: bool = False  # fail on the first bad file instead of skipping it
+
+    def validate(self) -> "PrepareConfig":
+        """Check every value; MotionpredError names the first bad one by its `motionpred prepare`
+        flag (--fps, --src-len, ...), with what was expected and what was found. Returns self."""
+        def flag(name: str) -> str:
+            return "--" + name.replace("_", "-")
+
+        def fail(name: str, expected: str, value) -> None:
+            raise MotionpredError(f"{flag(name)}: expected {expected}, got {value!r}")
+
+        def is_int(value) -> bool:
+            return isinstance(value, int) and not isinstance(value, bool)
+
+        def is_number(value) -> bool:
+            return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+        for name in ("fps", "max_jump"):
+            if not is_number(getattr(self, name)) or getattr(self, name) <= 0:
+                fail(name, "a finite number > 0", getattr(self, name))
+        if not is_int(self.src_len) or self.src_len < 2:
+            fail("src_len", "an integer >= 2", self.src_len)
+        if not is_int(self.tgt_len) or self.tgt_len < 1:
+            fail("tgt_len", "an integer >= 1", self.tgt_len)
+        if self.format is not None and self.format not in formats.FORMATS:
+            fail("format", f"one of {', '.join(formats.FORMATS)}", self.format)
+        if self.split not in SPLIT_MODES:
+            fail("split", f"one of {', '.join(SPLIT_MODES)}", self.split)
+        if self.split == "lists" and not self.split_lists:
+            raise MotionpredError("--split lists: expected --split-lists DIR (the folder of "
+                                  f"{', '.join(SPLIT_LIST_FILES.values())}), got none")
+        if self.split_lists and self.split not in ("auto", "lists"):
+            raise MotionpredError(f"--split-lists: expected with --split lists (or auto), got --split {self.split}")
+        for name in ("val_fraction", "test_fraction"):
+            value = getattr(self, name)
+            if not is_number(value) or not 0 <= value < 1:
+                fail(name, "a number in [0, 1)", value)
+        if self.val_fraction + self.test_fraction >= 1:
+            raise MotionpredError(f"--val-fraction, --test-fraction: expected a sum < 1 (some files must train), "
+                                  f"got {self.val_fraction:g} + {self.test_fraction:g}")
+        if self.eval_windowing not in EVAL_PRESETS:
+            fail("eval_windowing", f"one of {', '.join(EVAL_PRESETS)}", self.eval_windowing)
+        window = self.src_len + self.tgt_len
+        if self.eval_window is not None and (not is_int(self.eval_window) or self.eval_window < window):
+            fail("eval_window", f"an integer >= --src-len + --tgt-len = {window}", self.eval_window)
+        preset = EVAL_PRESETS[self.eval_windowing]
+        if self.eval_window is None and preset is not None and preset[0] < window:
+            raise MotionpredError(f"--eval-windowing {self.eval_windowing}: its {preset[0]}-frame windows are "
+                                  f"shorter than --src-len + --tgt-len = {window}; pass --eval-window")
+        if self.eval_stride is not None and (not is_int(self.eval_stride) or self.eval_stride < 1):
+            fail("eval_stride", "an integer >= 1", self.eval_stride)
+        if not isinstance(self.strict, bool):
+            fail("strict", "true or false", self.strict)
+        return self
 
     def resolved_eval(self) -> tuple[int, int]:
         if self.eval_windowing not in EVAL_PRESETS:
@@ -137,7 +201,8 @@ def _layout_split(rel: Path) -> str | None:
 
 def _hash_split(rel: Path, val_fraction: float, test_fraction: float) -> str:
     # sha256 of the relative path: stable across machines, Python versions and file order
-    u = int.from_bytes(hashlib.sha256(rel.as_posix().encode()).digest()[:8], "big") / 2 ** 64
+    # (os.fsencode: a file name that is not valid UTF-8 hashes by its bytes)
+    u = int.from_bytes(hashlib.sha256(os.fsencode(rel.as_posix())).digest()[:8], "big") / 2 ** 64
     if u < test_fraction:
         return "test"
     if u < test_fraction + val_fraction:
@@ -288,6 +353,16 @@ class PrepareSummary:
     skipped: list[dict]  # {"path", "reason"}
 
 
+def _reason(path: Path, err: Exception) -> str:
+    """Why a file was skipped, without its path (which the listing prints beside the reason)."""
+    if isinstance(err, MotionFileError) and Path(err.path) == path:
+        where = (f"line {err.line}: " if err.line is not None else "") + (f"[{err.key}] " if err.key else "")
+        return where + err.problem
+    if isinstance(err, MotionpredError):
+        return str(err).removeprefix(f"{path}: ")
+    return f"unreadable ({type(err).__name__}: {err})"
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -301,10 +376,91 @@ def _json_dump(obj, path: Path) -> None:
     path.write_text(json.dumps(obj, sort_keys=True, indent=1) + "\n", encoding="utf-8")
 
 
+def is_prepared_folder(path: str | os.PathLike) -> bool:
+    """Whether `path` is a folder `prepare` wrote: its meta.json says so."""
+    try:
+        meta = json.loads((Path(path) / "meta.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    if not isinstance(meta, dict):
+        return False
+    # folders written before meta.json had a "format" are known by their other keys
+    return meta.get("format") == META_FORMAT or {"format_version", "clips", "skeleton", "provenance"} <= meta.keys()
+
+
+def _is_inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def output_mode(out: str | os.PathLike, sources: Sequence[str | os.PathLike], overwrite: bool = False) -> str:
+    """How `prepare` may write the folder `out`, or a MotionpredError if it would lose anything:
+
+    - "new": `out` does not exist or is an empty folder;
+    - "replace": `out` is a prepared folder holding nothing but prepare's files: it is replaced whole;
+    - "into" (only with `overwrite`): any other folder; prepare's files (`PREPARED_FILES`) are written
+      into it and nothing else there is touched.
+
+    A file is never replaced by the folder, and `out` may be neither a source nor inside one."""
+    out = Path(out)
+    target = out.resolve()
+    for src in sources:
+        source = Path(src).resolve()
+        if _is_inside(target, source):
+            where = "is" if target == source else "is inside"
+            raise MotionpredError(f"--out {out}: {where} the source {src}; prepare never writes into or over "
+                                  "its sources: choose a folder outside them")
+    if not (out.exists() or out.is_symlink()):
+        return "new"
+    if not target.is_dir():
+        raise MotionpredError(f"--out {out}: is a file; prepare writes a folder and never replaces a file with one")
+    entries = sorted(e.name for e in target.iterdir() if not TEMPORARY_NAME.match(e.name))
+    if not entries:
+        return "new"
+    if set(entries) <= set(PREPARED_FILES) and is_prepared_folder(target) and not any(
+            _is_inside(Path(src).resolve(), target) for src in sources):
+        return "replace"
+    if overwrite:
+        return "into"
+    shown = ", ".join(entries[:3]) + (f" and {len(entries) - 3} more" if len(entries) > 3 else "")
+    what = "a prepared folder that also holds other files" if is_prepared_folder(target) else "not a prepared folder"
+    raise MotionpredError(f"--out {out}: {what} ({shown}); pass --overwrite to write the prepared files "
+                          f"({', '.join(PREPARED_FILES)}) into it, leaving everything else there as it is, "
+                          "or choose another --out")
+
+
+def _write_prepared(out: Path, mode: str, arrays: dict[str, np.ndarray], meta: dict) -> None:
+    """Write the arrays and meta.json (last: its presence marks a complete folder) into `out`."""
+    def write(folder: Path) -> None:
+        for name, array in arrays.items():
+            np.save(folder / name, array)
+        _json_dump(meta, folder / "meta.json")
+
+    if mode != "into":
+        with atomic_dir(out, replace=mode == "replace") as tmp:
+            write(tmp)
+        return
+    out = out.resolve()
+    remove_stale_temporaries(out)
+    tmp = Path(tempfile.mkdtemp(prefix=".prepare.", suffix=".tmp", dir=out))
+    try:
+        write(tmp)
+        (out / "meta.json").unlink(missing_ok=True)  # until the new one is in, the folder is incomplete
+        for name in arrays:
+            os.replace(tmp / name, out / name)
+        os.replace(tmp / "meta.json", out / "meta.json")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: PrepareConfig | None = None,
-            *, progress: bool = True) -> PrepareSummary:
-    """Read, resample, split, window and summarise mocap files into the prepared folder `out`."""
-    cfg = cfg or PrepareConfig()
+            *, progress: bool = True, overwrite: bool = False) -> PrepareSummary:
+    """Read, resample, split, window and summarise mocap files into the prepared folder `out`.
+
+    `out` must be new, empty or a prepared folder (replaced whole); `overwrite=True` writes the
+    prepared files into any other folder, leaving what else it holds alone (see `output_mode`)."""
+    cfg = (cfg or PrepareConfig()).validate()
+    out = Path(out)
+    output_mode(out, sources, overwrite)  # fail before reading anything; checked again under the lock
     if cfg.src_len < 2 or cfg.tgt_len < 1:
         raise MotionpredError(f"src_len must be >= 2 and tgt_len >= 1, got {cfg.src_len}, {cfg.tgt_len}")
     eval_window, eval_stride = cfg.resolved_eval()
@@ -331,17 +487,20 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
                                       f"{', '.join(motion.skeleton.names[:4])}, ...) differs from the "
                                       f"first file's ({len(skeleton)} joints)")
             motion = motion.resample(cfg.fps)
-        except MotionpredError as err:
+        except Exception as err:  # one bad file is skipped with its reason, whatever the reader raised
             if cfg.strict:
-                raise
-            skipped.append({"path": str(path), "reason": str(err)})
+                if isinstance(err, MotionpredError):
+                    raise
+                raise MotionFileError(path, _reason(path, err)) from err
+            log.debug("skipping %s", path, exc_info=not isinstance(err, MotionpredError))
+            skipped.append({"path": str(path), "reason": _reason(path, err)})
             continue
         clip.motion = motion
         kept.append(clip)
         sources_meta.append({"path": str(path), "sha256": _sha256(path), "split": clip.split,
                              "format": cfg.format or formats.detect_format(path)})
     if not kept or skeleton is None:
-        reasons = "; ".join(f"{s['path']}: {s['reason']}" for s in skipped[:5])
+        reasons = "; ".join(f"{s['path']}: {s['reason']}" for s in skipped[:5])  # reasons omit the path
         raise MotionpredError(f"no usable motion file ({len(skipped)} skipped: {reasons})")
     if not any(c.split == "train" for c in kept):
         raise MotionpredError("no usable file in the training split")
@@ -379,6 +538,7 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
     kin = kinematic_statistics(train_aa, cfg.max_jump)
 
     meta = {
+        "format": META_FORMAT,
         "format_version": META_VERSION,
         "fps": cfg.fps, "src_len": cfg.src_len, "tgt_len": cfg.tgt_len, "max_jump": cfg.max_jump,
         "representation": "aa",
@@ -394,12 +554,12 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
         "provenance": {"sources": sources_meta, "skipped": skipped},
         "config": asdict(cfg),
     }
-    out = Path(out)
-    with atomic_dir(out) as tmp:
-        np.save(tmp / "rotations.npy", np.concatenate(rot_parts))
-        if has_translation:
-            np.save(tmp / "translations.npy", np.concatenate(trans_parts))
-        _json_dump(meta, tmp / "meta.json")  # written last: its presence marks a complete folder
+    arrays = {"rotations.npy": np.concatenate(rot_parts)}
+    if has_translation:
+        arrays["translations.npy"] = np.concatenate(trans_parts)
+    make_parent_folder(out)
+    with sibling_lock(out):  # one prepare at a time writes `out`
+        _write_prepared(out, output_mode(out, sources, overwrite), arrays, meta)
     data = PreparedData(out)
     return PrepareSummary(out=out, rows=data.summary_rows(), dropped_windows=total_train - kept_train,
                           skipped=skipped)
@@ -407,6 +567,11 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
 
 # ----------------------------------------------------------------------------------------------
 # reading a prepared folder
+
+# The meta.json keys that reading a prepared folder needs.
+META_KEYS = ("fps", "src_len", "tgt_len", "max_jump", "skeleton", "clips", "eval_windowing", "eval_windows",
+             "train_windows", "normalization", "kinematics", "has_translation", "provenance")
+
 
 class PreparedData:
     """A prepared folder: metadata, memory-mapped clips, windows and statistics."""
@@ -421,14 +586,44 @@ class PreparedData:
             self.meta = json.loads(meta_path.read_text(encoding="utf-8"))
         except json.JSONDecodeError as err:
             raise MotionFileError(meta_path, f"not valid JSON ({err})") from None
+        if not isinstance(self.meta, dict):
+            raise MotionFileError(meta_path, f"expected a JSON object, got {type(self.meta).__name__}; "
+                                  "prepare the data again")
         if self.meta.get("format_version") != META_VERSION:
             raise MotionFileError(meta_path, f"format_version {self.meta.get('format_version')}, "
                                   f"this motionpred reads {META_VERSION}; prepare the data again")
-        self.rotations = np.load(self.root / "rotations.npy", mmap_mode="r")  # (F, J, 3) float32
-        trans_path = self.root / "translations.npy"
-        self.translations = np.load(trans_path, mmap_mode="r") if trans_path.exists() else None
-        self.skeleton = Skeleton.from_dict(self.meta["skeleton"])
+        missing = [k for k in META_KEYS if k not in self.meta]
+        if missing:
+            raise MotionFileError(meta_path, f"missing key(s) {', '.join(missing)}; prepare the data again")
+        try:
+            self.skeleton = Skeleton.from_dict(self.meta["skeleton"])
+        except MotionpredError:
+            raise
+        except (KeyError, TypeError, ValueError) as err:
+            raise MotionFileError(meta_path, f"not a skeleton ({type(err).__name__}: {err}); prepare the data "
+                                  "again", key="skeleton") from None
         self.clips = self.meta["clips"]
+        self.rotations = self._array("rotations.npy")  # (F, J, 3) float32
+        try:
+            frames = max((int(c["start"]) + int(c["frames"]) for c in self.clips), default=0)
+        except (KeyError, TypeError, ValueError) as err:
+            raise MotionFileError(meta_path, f"a clip without start and frames ({type(err).__name__}: {err}); "
+                                  "prepare the data again", key="clips") from None
+        if self.rotations.ndim != 3 or self.rotations.shape[1:] != (len(self.skeleton), 3) or \
+                self.rotations.shape[0] < frames:
+            raise MotionFileError(self.root / "rotations.npy", f"shape {self.rotations.shape}, expected "
+                                  f"({frames}, {len(self.skeleton)}, 3) as meta.json says; prepare the data again")
+        self.translations = self._array("translations.npy") if self.meta["has_translation"] else None
+
+    def _array(self, name: str) -> np.ndarray:
+        """A memory-mapped array of the folder; MotionFileError naming it when missing or unreadable."""
+        path = self.root / name
+        if not path.is_file():
+            raise MotionFileError(path, "missing: the prepared folder is incomplete; prepare the data again")
+        try:
+            return np.load(path, mmap_mode="r")
+        except (OSError, ValueError) as err:
+            raise MotionFileError(path, f"not a readable .npy array ({err}); prepare the data again") from None
 
     @property
     def fps(self) -> float:

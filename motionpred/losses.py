@@ -92,7 +92,12 @@ def set_term_value(term: TermConfig, key: str, value, where: str = "loss term") 
             if parsed not in kinematics.KINEMATICS:
                 raise ValueError(f"kin must be one of {kinematics.KINEMATICS}")
         elif key == "jump":
-            parsed = value if isinstance(value, bool) else str(value).lower() in ("1", "true", "yes", "on")
+            if isinstance(value, bool):
+                parsed = value
+            elif str(value).lower() in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+                parsed = str(value).lower() in ("1", "true", "yes", "on")
+            else:
+                raise ValueError("jump is 0 or 1")
         else:
             parsed = float(value)
     except ValueError as err:

@@ -108,10 +108,10 @@ def combinations(axes: Sequence[GridAxis]) -> list[dict[str, str]]:
 
 def combination_config(base: Config, values: dict[str, str]) -> Config:
     """The base config with one combination's overrides applied (the base is not changed)."""
-    cfg = Config.from_dict(base.to_dict())
+    cfg = Config.from_dict(base.to_dict(), validate=False)  # the base alone may not be valid (heads=3, hidden=...)
     for key, value in values.items():
         apply_override(cfg, f"{key}={value}")
-    return cfg
+    return cfg.validate()
 
 
 def _check_axes(axes: Sequence[GridAxis]) -> None:
@@ -320,7 +320,7 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
     if not base.data.path:
         raise MotionpredError("no prepared data: pass --data DIR (a folder made by `motionpred prepare`)")
     # an absolute data path: a later call from another folder is the same sweep
-    base = Config.from_dict(base.to_dict())
+    base = Config.from_dict(base.to_dict(), validate=False)
     base.data.path = str(Path(base.data.path).resolve())
     data = PreparedData(base.data.path)
     combos = combinations(axes)
@@ -330,7 +330,7 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
         try:
             cfg = combination_config(base, values)
         except MotionpredError as err:
-            raise MotionpredError(f"--grid: {err}") from None
+            raise MotionpredError(f"--grid combination {name}: {err}") from None
         _check_builds(cfg, data, name)
         configs.append((name, values, cfg))
     names = [n for n, _, _ in configs]

@@ -17,6 +17,7 @@ A run folder is always resumable or clearly restartable, whenever the process is
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -25,7 +26,7 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -35,7 +36,7 @@ from motionpred import models, representations
 from motionpred._io import (LOCK_NAME, TEMPORARY_NAME, atomic_path, atomic_write_text, folder_lock,
                            make_parent_folder, remove_stale_temporaries)
 from motionpred.checkpoint import load_checkpoint, save_checkpoint
-from motionpred.config import Config
+from motionpred.config import OPTIMIZERS, Config, check_device
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionpredError
 from motionpred.evaluate import default_horizons, validation_mae
@@ -44,7 +45,6 @@ from motionpred.predict import Predictor
 
 log = logging.getLogger(__name__)
 
-OPTIMIZERS = ("adam", "adamw", "sgd", "noam")
 # Frames used to fit the normaliser of a non-axis-angle representation (a random subset).
 NORMALIZER_FRAMES = 200_000
 # What a run writes before its first checkpoint: a folder holding only these (and no last.pt) is
@@ -56,9 +56,14 @@ TENSORBOARD_FILE = re.compile(r"^events\.out\.tfevents\.")
 def choose_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise MotionpredError("device cuda requested but CUDA is not available")
-    return torch.device(name)
+    device = torch.device(check_device(name))
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise MotionpredError(f"device {name} requested but CUDA is not available")
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise MotionpredError(f"device {name} requested but this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if device.type == "mps" and not torch.backends.mps.is_available():
+        raise MotionpredError(f"device {name} requested but MPS is not available")
+    return device
 
 
 def make_optimizer(cfg: Config, params) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
@@ -217,18 +222,33 @@ def _clear(entries: list[Path]) -> None:
             entry.unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def _resumable(run: Path) -> Iterator[None]:
+    """Hold the run's lock, if it is a run that can be resumed: a folder with a last.pt."""
+    if not run.is_dir():
+        raise MotionpredError(f"--resume {run}: no such run folder")
+    with folder_lock(run):
+        if not (run / "last.pt").exists():
+            raise MotionpredError(f"--resume {run}: no last.pt, the run was stopped before its first "
+                                  f"checkpoint; start it afresh with `train --out {run}`")
+        yield
+
+
+def check_resumable(run: str | Path) -> None:
+    """MotionpredError unless `run` can be resumed now (a run folder with a last.pt that no other
+    process is writing), before its checkpoint is read for the configuration."""
+    with _resumable(Path(run)):
+        pass
+
+
 def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
     """Train as configured; returns when the epochs, the time budget or the patience are spent.
 
     The run folder is locked for the whole call (see the module's docstring)."""
     run = Path(run)
+    cfg.validate()  # built by load_config it is valid already; a Config made in Python may not be
     if resume:
-        if not run.is_dir():
-            raise MotionpredError(f"--resume {run}: no such run folder")
-        with folder_lock(run):
-            if not (run / "last.pt").exists():
-                raise MotionpredError(f"--resume {run}: no last.pt, the run was stopped before its first "
-                                      f"checkpoint; start it afresh with `train --out {run}`")
+        with _resumable(run):
             return _train(cfg, run, resume, progress)
     _interrupted_start(run)  # refuse early, before reading any data
     created = not run.exists()

@@ -145,7 +145,9 @@ def test_cli_render_and_its_errors(tiny_prepared, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "window 999 out of range" in err and "Traceback" not in err
     assert not (tmp_path / "bad.gif").exists()
-    assert cli.main(args + ["--window", "0,1"]) == 2
+    assert cli.main(args + ["--window", "0,1", "--overwrite"]) == 2
     assert "--grid" in capsys.readouterr().err
-    assert cli.main(["render", "--model", "zero_velocity", "--out", str(out)]) == 2
+    assert cli.main(["render", "--model", "zero_velocity", "--out", str(out), "--overwrite"]) == 2
     assert "--data" in capsys.readouterr().err
+    assert cli.main(args + ["--window", "1"]) == 2  # the file exists: it is not replaced unasked
+    assert "--overwrite" in capsys.readouterr().err

@@ -73,9 +73,9 @@ def test_bad_grids_fail_before_training(tiny_prepared, tmp_path):
     base = base_config(tiny_prepared)
     with pytest.raises(MotionpredError, match="unknown config key"):
         sweep.run_sweep(base, [sweep.parse_grid("train.epoks=1,2")], out)
-    with pytest.raises(MotionpredError, match="combination num_blocks-0: model 'mlp'"):
+    with pytest.raises(MotionpredError, match="combination num_blocks-0: .*num_blocks must be >= 1"):
         sweep.run_sweep(base, [sweep.parse_grid("model.num_blocks=1,0")], out)
-    with pytest.raises(MotionpredError, match="no hparam"):
+    with pytest.raises(MotionpredError, match="hiden-8: .*no such hyper-parameter"):
         sweep.run_sweep(base, [sweep.parse_grid("model.hiden=8")], out)
     with pytest.raises(MotionpredError, match="unknown key 'weight'"):
         sweep.run_sweep(base, [sweep.parse_grid("loss.outlier.weight=1")], out)
