@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from motionpred.errors import MotionFileError
 from motionpred.formats import skeletons
-from motionpred.formats._common import file_errors, listed, shown
+from motionpred.formats._common import cut, file_errors, listed, shown
 from motionpred.motion import Motion, fps_problem
 
 DIP_FPS = 60.0
@@ -140,8 +140,8 @@ class _RestrictedUnpickler(pickle.Unpickler):
                 return getattr(builtins, name)
         elif (module, name) in _ALLOWED_GLOBALS:
             return _ALLOWED_GLOBALS[(module, name)]()
-        raise MotionFileError(self._path, f"refusing to load {module}.{name}: only numpy arrays "
-                              "and plain types are allowed in a DIP pickle")
+        raise MotionFileError(self._path, f"refusing to load {cut(module)}.{cut(name)}: only numpy "
+                              "arrays and plain types are allowed in a DIP pickle")
 
     def persistent_load(self, pid: Any) -> Any:
         raise MotionFileError(self._path, "refusing a persistent id: only numpy arrays and plain "
