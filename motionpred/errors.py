@@ -5,6 +5,16 @@ from __future__ import annotations
 import os
 
 
+def printable(text: str) -> str:
+    """`text` with the undecodable bytes of file names (lone surrogates) shown escaped, as
+    ``\\xe9``, so that it can be written to any UTF-8 stream."""
+    try:
+        raw = text.encode("utf-8", "surrogateescape")  # the bytes os.fsdecode turned into surrogates
+    except UnicodeEncodeError:  # other lone surrogates: not from a file name
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+    return raw.decode("utf-8", "backslashreplace")
+
+
 class MotionpredError(Exception):
     """A problem the user can fix: the message says what was expected and what was found."""
 
@@ -26,4 +36,4 @@ class MotionFileError(MotionpredError, ValueError):
             where += f":{line}"
         if key is not None:
             where += f" [{key}]"
-        super().__init__(f"{where}: {problem}")
+        super().__init__(printable(f"{where}: {problem}"))

@@ -41,7 +41,9 @@ def clean_error(read, path, *needles: str, key: str | None = None) -> MotionFile
     assert isinstance(err, MotionFileError), f"{type(err).__name__}: {err}"
     assert err.path == os.fspath(path)
     text = str(err)
-    assert text.startswith(os.fspath(path)) and "\n" not in text, text
+    shown = os.fsencode(path).decode("utf-8", "backslashreplace")  # a name that is not UTF-8, escaped
+    assert text.startswith(shown) and "\n" not in text, text
+    text.encode("utf-8")  # printable to any UTF-8 stream
     for needle in needles:
         assert needle in text, text
     if key is not None:
