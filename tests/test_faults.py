@@ -150,29 +150,42 @@ def test_kill_then_resume_or_restart_equals_an_uninterrupted_run(context, tiny_p
     same_run(run, reference)
 
 
+def _started_training(run: Path, since: float, proc: Worker) -> None:
+    """Wait until the worker has written its config.json (its data read, its model built)."""
+    config = run / "config.json"
+    while proc.process.is_alive() and not (config.exists() and config.stat().st_mtime >= since):
+        time.sleep(0.005)
+
+
 def test_kills_at_random_times(context, tiny_prepared, tmp_path, reference):
-    """Kill runs at random moments, again and again, resuming (or restarting) each time."""
+    """Kill runs at random moments of their training, again and again, resuming each time."""
     rng = np.random.default_rng(2026)
-    start = time.perf_counter()
-    assert worker(context, tiny_prepared, tmp_path / "timing") == 0
-    duration = time.perf_counter() - start
-    total_kills = 0
+    timing = tmp_path / "timing"
+    proc = Worker(context, tiny_prepared, timing)
+    _started_training(timing, 0.0, proc)
+    started = time.perf_counter()
+    assert proc.wait() == 0
+    training_s = time.perf_counter() - started  # from config.json to the end: epochs and saves
+    kills = {"before the first checkpoint": 0, "after it": 0}
     for case in range(RANDOM_KILLS):
         run = tmp_path / f"run{case}"
         for attempt in range(KILLS_PER_RUN + 1):
             how = check_consistent(run) if run.exists() else "fresh"
+            since = time.time() - 1.0  # st_mtime's resolution may be coarse
             proc = Worker(context, tiny_prepared, run, resume=how == "resume")
-            # the last attempt runs to its end; a busy machine may finish none before it
-            timeout = float(rng.uniform(0.1, 0.9)) * duration if attempt < KILLS_PER_RUN else 300
-            if proc.wait(timeout=timeout) is None:
+            if attempt == KILLS_PER_RUN:  # the last attempt runs to its end
+                assert proc.wait() == 0
+                break
+            _started_training(run, since, proc)
+            if proc.wait(timeout=float(rng.uniform(0.0, 1.0)) * training_s) is None:
                 proc.kill()
-                total_kills += 1
+                kills["after it" if (run / "last.pt").exists() else "before the first checkpoint"] += 1
                 continue
             assert proc.process.exitcode == 0
             break
         same_run(run, reference)
-    print(f"{RANDOM_KILLS} runs, {total_kills} kills at random times")
-    assert total_kills >= RANDOM_KILLS  # the test kills, or it tests nothing
+    print(f"{RANDOM_KILLS} runs; kills at random times: {kills}")
+    assert sum(kills.values()) >= RANDOM_KILLS  # the test kills, or it tests nothing
 
 
 def test_a_second_run_into_the_same_folder_is_refused_naming_the_holder(context, tiny_prepared, tmp_path,
