@@ -435,11 +435,11 @@ def _write_prepared(out: Path, mode: str, arrays: dict[str, np.ndarray], meta: d
             np.save(folder / name, array)
         _json_dump(meta, folder / "meta.json")
 
+    out = out.resolve()  # a link to a folder: the folder it names is written, the link stays
     if mode != "into":
         with atomic_dir(out, replace=mode == "replace") as tmp:
             write(tmp)
         return
-    out = out.resolve()
     remove_stale_temporaries(out)
     tmp = Path(tempfile.mkdtemp(prefix=".prepare.", suffix=".tmp", dir=out))
     try:

@@ -320,3 +320,14 @@ def test_a_held_lock_names_its_holder_and_a_dead_holders_lock_is_taken_over(tmp_
     assert taken.stale["pid"] == dying.pid
     taken.release()
     assert not lock.exists()
+
+
+def test_prepare_through_a_link_replaces_the_folder_it_names_and_keeps_the_link(sources, tmp_path):
+    cfg = PrepareConfig(src_len=20, tgt_len=8, eval_stride=10)
+    real = tmp_path / "big_disk" / "prepared"
+    prepare([sources], real, cfg, progress=False)
+    link = tmp_path / "prepared"
+    link.symlink_to(real, target_is_directory=True)
+    prepare([sources], link, cfg, progress=False)
+    assert link.is_symlink() and is_prepared_folder(real)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big_disk", "prepared"]
