@@ -524,6 +524,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("models", help="list the registered models and their hyper-parameters")
     p.set_defaults(func=cmd_models)
 
+    p = sub.add_parser("protocols", help="list the field's benchmark protocols, or describe one in full")
+    p.add_argument("name", nargs="?", metavar="NAME", help="a protocol to describe (default: list them all)")
+    p.set_defaults(func=cmd_protocols)
+
     p = sub.add_parser("render", help="animate a model's prediction beside the ground truth (.gif, .mp4)",
                        description="Animate observed frames, the prediction and the ground truth (a grey "
                        "ghost) by forward kinematics, in real time. Either windows of a prepared folder "
@@ -648,6 +652,69 @@ def cmd_models(args: argparse.Namespace) -> int:
         rows.append({"model": name, "hyper-parameters (defaults)":
                      ", ".join(f"{f.name}={f.default!r}" for f in fields(cls)) or "-"})
     print(format_table(rows, ["model", "hyper-parameters (defaults)"]))
+    return 0
+
+
+def _ms(values) -> str:
+    return ", ".join(f"{v:.0f}" for v in values)
+
+
+def _protocol_row(protocol) -> dict:
+    fps = f"{protocol.fps:g}"
+    labelled = 1000.0 / protocol.label_ms_per_frame
+    if protocol.real_ms_per_frame is None:
+        fps += " nominal"
+    elif not math.isclose(labelled, protocol.fps):  # the tables' ms labels assume another rate
+        fps += f" (tables: {labelled:g})"
+    return {"protocol": protocol.name, "data": f"{protocol.data.split(':')[0]} ({protocol.file_format})",
+            "fps": fps, "observed -> predicted": f"{protocol.src_len} -> {protocol.tgt_len}",
+            "test windows": ", ".join(rule.name for rule in protocol.window_rules),
+            "metrics": ", ".join(f"{m.name} ({m.unit})" for m in protocol.metrics),
+            "horizons (ms)": _ms(protocol.horizon_labels_ms()) + (" cumulative" if protocol.cumulative else "")}
+
+
+def _describe_protocol(protocol) -> str:
+    lines = [f"{protocol.name}: {protocol.description}", "",
+             f"data:        {protocol.data}", f"format:      {protocol.file_format}",
+             f"frame rate:  {protocol.decimation}",
+             f"lengths:     {protocol.src_len} observed -> {protocol.tgt_len} predicted"]
+    lines += [f"             {v.src_len} -> {v.tgt_len}: {v.used_by}" for v in protocol.length_variants]
+    lines.append("splits:")
+    for s in protocol.splits:
+        lines.append(f"  {s.used_by}: train {', '.join(s.train)}; validation {', '.join(s.validation) or '-'}; "
+                     f"test {', '.join(s.test)}")
+    lines.append("test windows:")
+    lines += [f"  {r.name} (windows.{r.function}; {r.used_by}): {r.description}" for r in protocol.window_rules]
+    if protocol.actions:
+        lines.append(f"actions:     {', '.join(protocol.actions)}")
+    if protocol.joint_sets:
+        lines.append("joints:")
+        for j in protocol.joint_sets:
+            named = f" ({', '.join(j.names)})" if j.names and j.name != "fk" and j.name != "scored_3d" else ""
+            lines.append(f"  {j.name} [{len(j.indices)}]: {' '.join(map(str, j.indices))}{named}"
+                         + (f"; {j.note}" if j.note else ""))
+    lines.append("metrics:")
+    lines += [f"  {m.name} ({m.unit}): {m.description}" for m in protocol.metrics]
+    kind = "cumulative up to" if protocol.cumulative else "at"
+    lines.append(f"horizons:    {kind} output frames {', '.join(map(str, protocol.horizons))} (0-based)")
+    lines.append(f"             labelled {_ms(protocol.horizon_labels_ms())} ms")
+    real = protocol.horizon_real_ms()
+    if real is None:
+        lines.append("             real time: varies per file")
+    elif real != protocol.horizon_labels_ms():
+        lines.append(f"             really {_ms(real)} ms apart from the last observed frame")
+    lines += [f"note:        {n}" for n in protocol.notes]
+    return "\n".join(lines)
+
+
+def cmd_protocols(args: argparse.Namespace) -> int:
+    from motionpred import protocols
+
+    if args.name:
+        print(_describe_protocol(protocols.get(args.name)))
+        return 0
+    rows = [_protocol_row(protocols.get(name)) for name in protocols.names()]
+    print(format_table(rows, list(rows[0])))
     return 0
 
 
