@@ -1,5 +1,6 @@
 """Evaluation metrics for predicted joint rotations: fairmotion's Euler MAE, joint angles,
-joint positions and kinematic plausibility.
+joint positions and kinematic plausibility; and, at the bottom, the exp-map benchmarks' per-frame
+Euler L2 error and MPJPE (H3.6M, CMU-Li, AMASS protocols; see protocols.md).
 
 Conventions
 - Rotations are local joint rotations: rotation matrices (N, T, J, 3, 3) or axis-angle
@@ -31,6 +32,7 @@ computes the mask on the target it is given, exactly as fairmotion would on that
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -43,6 +45,8 @@ __all__ = [
     "SMPL_MAJOR_JOINTS", "FAIRMOTION_HORIZONS", "EULER_STD_THRESHOLD", "EULER_ORDER",
     "euler_angles", "euler_used_dims", "euler_angle_error", "euler_mae", "euler_mae_curve",
     "geodesic_error", "mpjpe", "position_units", "plausibility",
+    "PerFrameError", "EULER_L2_CHANNELS", "BENCHMARK_GLOBAL_CHANNELS", "expmap_to_euler_srnn",
+    "fill_from_ground_truth", "copy_joints", "euler_l2_error", "mpjpe_per_frame",
 ]
 
 # The 15 SMPL joints fairmotion scores on AMASS (fairmotion.data.amass_dip.SMPL_MAJOR_JOINTS):
@@ -332,3 +336,146 @@ def plausibility(src_aa: ArrayLike, seq_aa: ArrayLike,
         "jump": float(jump.mean()),
         "jump_aa": float((first - last).abs().mean()),
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# The exp-map benchmarks' metrics (H3.6M, CMU-Li, AMASS protocols of Martinez et al., LTD,
+# HisRep, siMLPe, PGBIG), as protocols.md describes them. Both report the error *at* each
+# predicted frame (not a cumulative sum as fairmotion does), averaged over windows; a protocol
+# module picks the windows, the channels and the horizons.
+
+class PerFrameError(NamedTuple):
+    """A per-frame error: ``per_window`` (B, T) for B windows and T predicted frames, and
+    ``mean`` (T,) its mean over the windows (the number a benchmark table reports at a frame)."""
+    per_window: np.ndarray
+    mean: np.ndarray
+
+
+# Columns 0-5 of the exp-map benchmark rows: root translation (0-2) and root rotation (3-5),
+# which every variant of the Euler metric zeroes (protocols.md §1, §3a).
+BENCHMARK_GLOBAL_CHANNELS = 6
+# The channel choices of euler_l2_error:
+#   "all":    LTD / HisRep (and LTD's CMU test): every Euler channel; the zeroed global ones and
+#             the GT-filled unpredicted ones contribute exactly 0.
+#   "gt_std": Martinez et al.: only the channels whose ground-truth Euler angle varies over the
+#             window's predicted frames, std (ddof=0) > EULER_STD_THRESHOLD, per window.
+EULER_L2_CHANNELS = ("all", "gt_std")
+
+
+def _per_frame(per_window: np.ndarray) -> PerFrameError:
+    return PerFrameError(per_window=per_window, mean=per_window.mean(axis=0))
+
+
+def expmap_to_euler_srnn(channels: ArrayLike) -> np.ndarray:
+    """Exp-map channels to the benchmarks' Euler channels, triplet by triplet (§0.3).
+
+    (..., 3K) -> (..., 3K) radians: each triplet (columns 3k..3k+2) goes through Rodrigues and
+    ``rotations.rotmat_to_euler_srnn``. The reference Rodrigues divides by theta + eps (float32
+    eps) rather than theta; the exact formula used here moves R by ~1e-7 against it, the
+    angles by up to ~1e-5 rad near gimbal lock (the tables print 3 decimals).
+    A translation triplet is converted too, as LTD/HisRep do; callers zero it first.
+    """
+    x = _to_numpy(channels)
+    if x.ndim < 1 or x.shape[-1] % 3 != 0:
+        raise ValueError(f"expmap_to_euler_srnn: expected (..., 3K) exp-map channels, got {x.shape}")
+    triplets = torch.from_numpy(x.reshape(x.shape[:-1] + (x.shape[-1] // 3, 3)))  # (..., K, 3)
+    with torch.no_grad():
+        euler = rotations.rotmat_to_euler_srnn(rotations.aa_to_rotmat(triplets))  # (..., K, 3)
+    return euler.numpy().reshape(x.shape)
+
+
+def fill_from_ground_truth(pred: ArrayLike, gt: ArrayLike, indices: Sequence[int],
+                           axis: int = -1) -> np.ndarray:
+    """The benchmarks' full prediction: the ground truth with ``indices`` taken from ``pred``.
+
+    gt: any shape; ``indices`` index its ``axis`` (channels (B, T, C) with axis=-1, joints
+    (B, T, J, 3) with axis=-2). pred: either the same shape as gt (its entries at ``indices`` are
+    used) or gt's shape with len(indices) along ``axis`` (the predicted subset, in that order).
+    Everything else is the ground truth, as in LTD/HisRep/siMLPe/PGBIG, whose prediction tensor
+    starts as a copy of the GT window. Returns a new float64 array of gt's shape.
+    """
+    p = _to_numpy(pred)
+    out = _to_numpy(gt).copy()
+    idx = np.asarray(list(indices), dtype=np.int64)
+    size = out.shape[axis]
+    if idx.ndim != 1 or (idx.size and (idx.min() < -size or idx.max() >= size)):
+        raise ValueError(f"fill_from_ground_truth: indices must be a list of indices below {size}, "
+                         f"got {list(indices)}")
+    subset_shape = out.shape[:axis % out.ndim] + (idx.size,) + out.shape[axis % out.ndim + 1:]
+    if p.shape == out.shape:
+        p = np.take(p, idx, axis=axis)
+    elif p.shape != subset_shape:
+        raise ValueError(f"fill_from_ground_truth: pred must be {out.shape} (like gt) or {subset_shape} "
+                         f"(the {idx.size} predicted entries), got {p.shape}")
+    moved = np.moveaxis(out, axis, 0)  # a view: writing into it writes into out
+    moved[idx] = np.moveaxis(p, axis, 0)
+    return out
+
+
+def copy_joints(positions: ArrayLike, targets: Sequence[int], sources: Sequence[int]) -> np.ndarray:
+    """positions (..., J, 3) with joint targets[i] set to joint sources[i] (the benchmarks'
+    "joint_equal" filling of duplicated joints). Returns a new float64 array."""
+    out = _to_numpy(positions).copy()
+    if len(targets) != len(sources):
+        raise ValueError(f"copy_joints: {len(targets)} targets but {len(sources)} sources")
+    if out.ndim < 2 or out.shape[-1] != 3:
+        raise ValueError(f"copy_joints: expected positions (..., J, 3), got {out.shape}")
+    out[..., list(targets), :] = out[..., list(sources), :]
+    return out
+
+
+def euler_l2_error(pred_expmap: ArrayLike, gt_expmap: ArrayLike, channels: str = "all",
+                   global_channels: int = BENCHMARK_GLOBAL_CHANNELS) -> PerFrameError:
+    """The exp-map benchmarks' per-frame Euler error (protocols.md §1, §3a, §6.7), radians.
+
+    pred_expmap, gt_expmap: (B, T, C) rows of the benchmark's column layout (H3.6M C = 99,
+    CMU C = 117: 3 translation columns, then one exp-map triplet per joint), for B windows and
+    the T predicted frames. Channels the model does not predict must already be filled (with the
+    GT for LTD/HisRep: ``fill_from_ground_truth``; with the training mean for Martinez).
+    1. the first ``global_channels`` columns (translation and root rotation) are zeroed in both;
+    2. every triplet is converted with ``expmap_to_euler_srnn`` (a zeroed one gives 0);
+    3. per frame, the L2 norm of the Euler difference over the channels chosen by ``channels``
+       (see EULER_L2_CHANNELS), with no per-joint averaging.
+    Returns PerFrameError: per_window (B, T) and mean (T,).
+    """
+    pred = _to_numpy(pred_expmap)
+    gt = _to_numpy(gt_expmap)
+    if pred.shape != gt.shape:
+        raise ValueError(f"euler_l2_error: pred and gt differ in shape: {pred.shape} vs {gt.shape}")
+    if gt.ndim != 3 or gt.shape[-1] % 3 != 0:
+        raise ValueError(f"euler_l2_error: expected (B, T, C) exp-map rows with C a multiple of 3, "
+                         f"got {gt.shape}")
+    if channels not in EULER_L2_CHANNELS:
+        raise ValueError(f"euler_l2_error: unknown channels {channels!r}; known: {', '.join(EULER_L2_CHANNELS)}")
+    if not 0 <= global_channels <= gt.shape[-1]:
+        raise ValueError(f"euler_l2_error: global_channels must be in 0..{gt.shape[-1]}, got {global_channels}")
+    pred, gt = pred.copy(), gt.copy()
+    pred[..., :global_channels] = 0.0
+    gt[..., :global_channels] = 0.0
+    pred_euler = expmap_to_euler_srnn(pred)  # (B, T, C)
+    gt_euler = expmap_to_euler_srnn(gt)  # (B, T, C)
+    sq = (gt_euler - pred_euler) ** 2  # (B, T, C); no wrap-around at +-pi, as in every reference
+    if channels == "gt_std":
+        # Martinez: np.std over the window's predicted frames, per channel (ddof=0)
+        used = np.std(gt_euler, axis=1, keepdims=True) > EULER_STD_THRESHOLD  # (B, 1, C)
+        sq = np.where(used, sq, 0.0)
+    return _per_frame(np.sqrt(sq.sum(axis=-1)))
+
+
+def mpjpe_per_frame(pred_positions: ArrayLike, gt_positions: ArrayLike,
+                    joints: Sequence[int] | None = None) -> PerFrameError:
+    """The benchmarks' MPJPE (protocols.md §2, §3b, §4): per window and frame, the Euclidean
+    distance of each joint averaged over the joints, then the mean over windows.
+
+    pred_positions, gt_positions: (B, T, J, 3) in the skeleton's units (the protocols' skeletons
+    are in mm). The benchmarks average over *all* joints of a GT-filled prediction (H3.6M 32,
+    CMU 38: ``fill_from_ground_truth`` and ``copy_joints`` build it) or over a subset (AMASS's
+    18): ``joints`` selects it (None: all J). Returns PerFrameError: per_window (B, T), mean (T,).
+    """
+    pred = _to_numpy(pred_positions)
+    gt = _to_numpy(gt_positions)
+    _check_pair(pred, gt, (3,), "mpjpe_per_frame")
+    pred = _select_joints(pred, joints, "mpjpe_per_frame")
+    gt = _select_joints(gt, joints, "mpjpe_per_frame")
+    dist = np.linalg.norm(pred - gt, axis=-1)  # (B, T, J')
+    return _per_frame(dist.mean(axis=-1))

@@ -12,6 +12,10 @@ Glossary (one vocabulary, used everywhere in motionpred)
           lower case ("xyz") is extrinsic (fixed axes, R = R_z(c) R_y(b) R_x(a)).
           fairmotion's Euler metric uses scipy's as_euler("XYZ"); BVH channel lists are intrinsic
           in the order written (Zrotation Yrotation Xrotation -> "ZYX").
+- euler_srnn: the exp-map benchmarks' Euler angles (SRNN's RotMat2Euler, used by Martinez et al.,
+          LTD, HisRep, siMLPe and PGBIG), (..., 3) = (E1, E2, E3) radians: the extrinsic "xyz"
+          decomposition of the *transposed* matrix, R^T = R_z(E3) R_y(E2) R_x(E1), with the
+          benchmark's own answer where R[0, 2] is exactly +-1; see `rotmat_to_euler_srnn`.
 
 Every function works in float32 and float64 and keeps gradients finite at the zero rotation:
 the sin(t)/t-type factors switch to their Taylor series below a small angle, and square roots
@@ -25,7 +29,7 @@ import torch
 __all__ = [
     "aa_to_rotmat", "rotmat_to_aa", "aa_to_quat", "quat_to_aa", "quat_to_rotmat", "rotmat_to_quat",
     "rotmat_to_sixd", "sixd_to_rotmat", "aa_to_sixd", "sixd_to_aa", "euler_to_rotmat",
-    "rotmat_to_euler", "geodesic_angle", "relative_rotation", "relative_rotation_log", "skew",
+    "rotmat_to_euler", "rotmat_to_euler_srnn", "geodesic_angle", "relative_rotation", "relative_rotation_log", "skew",
 ]
 
 # Below this squared angle (rad^2) the Taylor series are exact to machine precision in float64
@@ -224,6 +228,30 @@ def rotmat_to_euler(rotmat: torch.Tensor, order: str) -> torch.Tensor:
     a = torch.atan2(-sign * r[..., j, k], r[..., k, k])
     c = torch.atan2(-sign * r[..., i, j], r[..., i, i])
     return torch.stack([a, b, c], dim=-1)
+
+
+def rotmat_to_euler_srnn(rotmat: torch.Tensor) -> torch.Tensor:
+    """The exp-map benchmarks' Euler angles (SRNN's RotMat2Euler). (..., 3, 3) -> (..., 3) radians.
+
+    Away from R[0, 2] = +-1 this is ``rotmat_to_euler(R^T, "xyz")``: E2 = -asin(R[0, 2]) in
+    [-pi/2, pi/2], E1 = atan2(R[1, 2], R[2, 2]) and E3 = atan2(R[0, 1], R[0, 0]) in (-pi, pi]
+    (the reference divides both atan2 arguments by cos E2 >= 0, which changes nothing).
+    Where R[0, 2] is exactly +-1 the benchmark code answers E3 = 0, E2 = -+pi/2 and
+    E1 = atan2(R[0, 1], R[0, 2]), which is 0 or +-pi for a rotation matrix (R[0, 1] = 0 there):
+    not a decomposition of R, but what every published number was computed with, so it is kept.
+    |R[0, 2]| > 1 (rounding in a nearly orthonormal matrix) takes the same branch, where the
+    reference's asin would give NaN. Gradients are those of the general branch; the special
+    branch is constant (and at exactly +-1 the gradient is undefined, as the angles jump).
+    """
+    _check_last(rotmat, (3, 3), "rotmat_to_euler_srnn")
+    general = rotmat_to_euler(rotmat.transpose(-1, -2), "xyz")  # (..., 3) = (E1, E2, E3)
+    r01, r02 = rotmat[..., 0, 1], rotmat[..., 0, 2]
+    special = r02.abs() >= 1.0  # (...,)
+    half_pi = torch.full_like(r02, torch.pi / 2)
+    e2_special = torch.where(r02 < 0, half_pi, -half_pi)
+    e1_special = torch.atan2(r01, torch.sign(r02))
+    special_euler = torch.stack([e1_special, e2_special, torch.zeros_like(r02)], dim=-1)
+    return torch.where(special[..., None], special_euler, general)
 
 
 def relative_rotation(rotmat_from: torch.Tensor, rotmat_to: torch.Tensor) -> torch.Tensor:
