@@ -419,3 +419,16 @@ def test_gt_filled_prediction_from_the_used_joints_is_exact(make, joints):
     np.testing.assert_allclose(used, 10.0 * np.sqrt(3), atol=1e-9)
     dup_of_used = sum(s in joints.used for s in joints.duplicate_sources)
     np.testing.assert_allclose(all_joints, used * (len(joints.used) + dup_of_used) / skel.num_joints, atol=1e-9)
+
+
+def test_fill_rules_agree_with_the_protocol_modules():
+    # the protocol modules list the same joint sets for describing a protocol; they must not drift
+    from motionpred.protocols import amass, cmu_li, h36m
+
+    for module, rule in ((h36m, psk.H36M_JOINTS), (cmu_li, psk.CMU_JOINTS)):
+        assert module.PREDICTED_JOINTS == rule.used
+        assert module.STATIC_JOINTS == rule.gt_copied
+        assert module.DUPLICATE_JOINTS == rule.duplicate_targets
+        assert module.DUPLICATE_SOURCES == rule.duplicate_sources
+    assert cmu_li.SKELETON_SCALE == psk.CMU_OFFSET_SCALE
+    assert amass.SCORED_JOINTS == psk.AMASS_JOINTS.scored
