@@ -189,6 +189,15 @@ def cmd_train(args: argparse.Namespace) -> int:
           f"last epoch: {result.windows_per_s:.0f} windows/s")
     if best:
         print("best validation MAE: " + "  ".join(f"@{h}: {v:.4f}" for h, v in best.items()))
+    if best and result.baseline_mae:
+        print("zero-velocity:       " + "  ".join(f"@{h}: {v:.4f}" for h, v in result.baseline_mae.items()))
+        last = max(best, key=int)
+        if best[last] >= result.baseline_mae[last]:
+            logging.getLogger("motionpred.train").warning(
+                "the model is no better than repeating the last observed frame (validation MAE@%s %.4f against "
+                "zero-velocity's %.4f); try more epochs or a lower --lr, and for st_attention "
+                "--set model.residual=true (offsets from the last observed frame)", last, best[last],
+                result.baseline_mae[last])
     return 1 if result.stopped == "nan" else 0
 
 

@@ -39,7 +39,7 @@ from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import OPTIMIZERS, Config, check_device
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionpredError
-from motionpred.evaluate import default_horizons, validation_mae
+from motionpred.evaluate import default_horizons, validation_mae, zero_velocity_predictor
 from motionpred.losses import MotionLoss, loss_spec
 from motionpred.predict import Predictor
 
@@ -110,6 +110,7 @@ class TrainResult:
     best_mae: dict | None
     stopped: str  # "epochs" | "time" | "early_stopping" | "nan"
     windows_per_s: float
+    baseline_mae: dict | None = None  # zero-velocity's validation MAE on the same windows
 
 
 def _rng_state() -> dict:
@@ -446,8 +447,10 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
     finally:
         events.close()
     best = state["best"]
+    # doing nothing (repeating the last observed frame) on the same windows: the bar a model must clear
+    baseline = validation_mae(zero_velocity_predictor(data), val_set, data, t.eval_batch_size) if len(val_set) else None
     return TrainResult(run=run, epochs=state["epoch"], best_mae=best["val_mae"] if best else None,
-                       stopped=stopped, windows_per_s=throughput)
+                       stopped=stopped, windows_per_s=throughput, baseline_mae=baseline)
 
 
 @torch.no_grad()

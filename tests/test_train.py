@@ -210,3 +210,17 @@ def test_tensorboard_events_when_installed(tiny_prepared, tmp_path):
     train(cfg, tmp_path / "run", progress=False)
     events = list((tmp_path / "run" / "tb").glob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 100
+
+
+def test_train_prints_zero_velocity_beside_the_best_and_warns_when_not_better(tiny_prepared, tmp_path, capsys,
+                                                                             caplog):
+    run = tmp_path / "run"
+    # one epoch at a learning rate this small cannot beat repeating the last frame
+    code = cli.main(["train", "--data", str(tiny_prepared), "--model", "mlp", "--epochs", "1", "--lr", "1e-9",
+                     "--set", "data.train_stride=8", "--set", "train.tensorboard=false", "--out", str(run), "-q"])
+    out = capsys.readouterr().out
+    assert code == 0
+    best = next(line for line in out.splitlines() if line.startswith("best validation MAE"))
+    zero = next(line for line in out.splitlines() if line.startswith("zero-velocity:"))
+    assert best.count("@") == zero.count("@") == 4
+    assert "no better than repeating the last observed frame" in caplog.text
