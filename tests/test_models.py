@@ -268,7 +268,10 @@ def test_st_attention_paper_parameter_count():
 
 def test_st_attention_validates_heads_against_src_len():
     with pytest.raises(ValueError, match="divide"):
-        models.build("st_attention", 24, 3, 122, 24)  # 122 frames, 4 heads
+        models.build("st_attention", 24, 3, 122, 24, spatial_heads=4)  # 122 frames, 4 heads
+    # by default the channels stack takes the largest divisor of S up to `heads`: 122 -> 2
+    assert models.build("st_attention", 24, 3, 122, 24).spatial.layers[0].self_attn.heads == 2
+    assert models.build("st_attention", 24, 3, 120, 24).spatial.layers[0].self_attn.heads == 4
     # the joint stack does not attend with src_len as width, so 122 frames are fine there
     models.build("st_attention", 5, 3, 122, 24, **{**SMALL["st_attention"], "spatial": "joints",
                                                    "joint_hidden": 8})
@@ -449,3 +452,27 @@ def test_st_attention_last_layer_on_kept_positions_equals_the_full_stack(keep):
     x = torch.randn(3, 120, 32)
     full = model.temporal(x)[:, keep]
     assert torch.allclose(model.temporal(x, keep), full, atol=1e-6)
+
+def _protocol_sizes() -> list[tuple[str, int, int, int]]:
+    """(protocol, joints, observed, predicted) for every registered protocol at its default lengths;
+    the joints of the protocols' own skeletons (cmu60 uses the CMU benchmark's 38 too)."""
+    from motionpred import protocols
+    from motionpred.protocols import skeletons
+
+    joints = {"h36m": len(skeletons.h36m_skeleton()), "cmu-li": len(skeletons.cmu_skeleton()),
+              "cmu60": len(skeletons.cmu_skeleton()), "amass": len(skeletons.amass_skeleton())}
+    return [(name, joints[name], protocols.get(name).src_len, protocols.get(name).tgt_len)
+            for name in protocols.names()]
+
+
+@pytest.mark.parametrize("name", models.names())
+@pytest.mark.parametrize("protocol, joints, src_len, tgt_len", _protocol_sizes())
+def test_every_model_trains_at_its_defaults_with_every_protocols_lengths(name, protocol, joints, src_len,
+                                                                          tgt_len):
+    torch.manual_seed(0)
+    model = models.build(name, joints, 3, src_len, tgt_len).train()
+    src = torch.randn(2, src_len, joints * 3)
+    out = model(src)  # (B, T, J*3)
+    assert out.shape == (2, tgt_len, joints * 3) and torch.isfinite(out).all()
+    if any(p.requires_grad for p in model.parameters()):
+        out.square().mean().backward()

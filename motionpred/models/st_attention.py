@@ -74,6 +74,10 @@ class Config:
     attention_dropout: float | None = 0.0
     residual: bool = False  # add the last observed frame to the output (the paper: no)
     spatial: str = "channels"  # "channels": the paper's transposed stack; "joints": over joints
+    # heads of the "channels" stack, whose token width is S: None takes `heads` where it divides S
+    # (the paper: 4 heads, S = 120), else the largest divisor of S below it (S = 50 -> 2, so the
+    # benchmarks' 50 observed frames work at the defaults)
+    spatial_heads: int | None = None
     joint_hidden: int = 64  # per-joint token width, used only with spatial="joints"
     output_frames: str = "first"  # which T of the S output positions: "first" (paper) or "last"
 
@@ -92,6 +96,8 @@ class Config:
         if self.output_frames not in OUTPUT_MODES:
             raise ValueError(f"output_frames must be one of {OUTPUT_MODES}, "
                              f"got {self.output_frames!r}")
+        if self.spatial_heads is not None and self.spatial_heads < 1:
+            raise ValueError(f"spatial_heads must be None or >= 1, got {self.spatial_heads}")
         if self.hidden % self.heads:
             raise ValueError(f"heads ({self.heads}) must divide hidden ({self.hidden})")
         if self.spatial == "joints" and self.joint_hidden % self.heads:
@@ -114,9 +120,12 @@ class STAttention(MotionModel):
         if tgt_len > src_len:
             raise ValueError(f"st_attention reads its T predicted frames from its S output "
                              f"positions: tgt_len ({tgt_len}) must be <= src_len ({src_len})")
-        if cfg.spatial == "channels" and src_len % cfg.heads:
+        spatial_heads = cfg.spatial_heads
+        if spatial_heads is None:
+            spatial_heads = max(h for h in range(1, cfg.heads + 1) if src_len % h == 0)
+        if cfg.spatial == "channels" and src_len % spatial_heads:
             raise ValueError(f"spatial='channels' attends with src_len ({src_len}) as the token "
-                             f"width, so heads ({cfg.heads}) must divide it")
+                             f"width, so spatial_heads ({spatial_heads}) must divide it")
         features = self.features
         hidden = cfg.hidden
 
@@ -126,7 +135,7 @@ class STAttention(MotionModel):
                                       cfg.attention_dropout, cfg.temporal_layers)
         if cfg.spatial == "channels":
             # tokens are the H channels, each of width S; the paper keeps the ff width at 2H
-            self.spatial = EncoderStack(src_len, cfg.heads, cfg.ff_mult * hidden, cfg.dropout,
+            self.spatial = EncoderStack(src_len, spatial_heads, cfg.ff_mult * hidden, cfg.dropout,
                                          cfg.attention_dropout, cfg.spatial_layers)
         else:
             self.joint_embed = nn.Linear(joint_dim, cfg.joint_hidden)
