@@ -28,14 +28,17 @@ import re
 import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Iterable, Sequence
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from motionpred import formats, kinematics
+from motionpred import formats, kinematics, protocols
+from motionpred.protocols import skeletons as protocol_skeletons
+from motionpred.protocols import windows as protocol_windows
+from motionpred.protocols.base import EXPMAP_GLOBAL_CHANNELS
 from motionpred._io import TEMPORARY_NAME, atomic_dir, make_parent_folder, remove_stale_temporaries, sibling_lock
 from motionpred.errors import MotionFileError, MotionpredError
 from motionpred.motion import Motion
@@ -47,7 +50,7 @@ META_VERSION = 1
 # meta.json's "format": what marks a folder as prepare's own output, which prepare may replace
 META_FORMAT = "motionpred-prepared"
 # The files prepare writes into its folder; a folder holding anything else is not prepare's alone.
-PREPARED_FILES = ("meta.json", "rotations.npy", "translations.npy")
+PREPARED_FILES = ("meta.json", "rotations.npy", "translations.npy", "positions.npy")
 SPLITS = ("train", "validation", "test")
 # Folder names that put a file in a split ("layout" splitting).
 LAYOUT_NAMES = {"train": "train", "training": "train", "val": "validation", "valid": "validation",
@@ -566,6 +569,254 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
 
 
 # ----------------------------------------------------------------------------------------------
+# prepare for a named benchmark protocol
+
+# Validation windows of a protocol folder start every this many frames.
+PROTOCOL_VALIDATION_STRIDE = 5
+
+
+def _position_statistics(clips: Iterable[np.ndarray]) -> dict:
+    """Velocity and acceleration statistics of joint positions (T, J, 3) per joint and axis (the
+    "xyz" kinematics: finite differences, every value counts), in the positions' units per frame."""
+    vel, acc = [], []
+    for pos in clips:
+        if pos.shape[0] >= 3:
+            v = np.diff(pos, axis=0)
+            vel.append(v)
+            acc.append(np.diff(v, axis=0))
+    if not vel:
+        raise MotionpredError("no training clip is long enough for kinematic statistics")
+    return {"percentiles": list(PERCENTILES), "units": "mm/frame (velocity), mm/frame^2 (acceleration)",
+            kinematics.POSITION_KINEMATICS: {"velocity": _percentile_stats(np.concatenate(vel), None),
+                                             "acceleration": _percentile_stats(np.concatenate(acc), None)}}
+
+
+def _protocol_lengths(protocol: protocols.Protocol, src_len: int | None, tgt_len: int | None) -> tuple[int, int]:
+    src = protocol.src_len if src_len is None else src_len
+    tgt = protocol.tgt_len if tgt_len is None else tgt_len
+    for flag, value, least in (("--src-len", src, 2), ("--tgt-len", tgt, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise MotionpredError(f"{flag}: expected an integer >= {least}, got {value!r}")
+    return src, tgt
+
+
+def _protocol_files(protocol: protocols.Protocol, sources: Sequence[str | os.PathLike]
+                    ) -> tuple[list[tuple[Path, Path, protocols.FileRole]], int]:
+    """The protocol's files under the sources with their roles, and how many other files were passed over."""
+    found, ignored = [], 0
+    for root, path in find_files(sources, None):
+        role = protocols.assign(protocol.name, PurePosixPath(path.relative_to(root).as_posix()))
+        if role is None:
+            ignored += 1
+        else:
+            found.append((root, path, role))
+    if not found:
+        raise MotionpredError(f"{', '.join(map(str, sources))}: no file of the {protocol.name} protocol "
+                              f"(expected {protocol.data})")
+    return found, ignored
+
+
+def _expected_joints(protocol: protocols.Protocol) -> int:
+    return protocol_skeletons.PROTOCOL_SKELETONS[protocol.name]().num_joints
+
+
+def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLike, name: str,
+                     src_len: int | None = None, tgt_len: int | None = None, *, strict: bool = False,
+                     progress: bool = True, overwrite: bool = False) -> PrepareSummary:
+    """Prepare the files of benchmark protocol `name` (see motionpred.protocols) into `out`.
+
+    Unlike `prepare`, everything that decides a published number comes from the protocol: which
+    files and splits, the decimation (every step-th row from row 0, no resampling), no jump filter
+    (the reference codes have none), the test windows of every window rule, the channels the
+    angle metric predicts and the joint positions of the protocol's forward kinematics
+    (``positions.npy``, mm). `src_len`/`tgt_len` override the protocol's lengths (e.g. 10 -> 25).
+    Files the protocol does not use are passed over; a file that does not fit it (another column
+    count) is an error; an unreadable file is skipped with its reason unless `strict`. Missing
+    actions are listed in meta.json (``protocol.missing``)."""
+    protocol = protocols.get(name)
+    if name == "cmu60":
+        cfg = PrepareConfig(strict=strict)
+        if src_len is not None:
+            cfg.src_len = src_len
+        if tgt_len is not None:
+            cfg.tgt_len = tgt_len
+        return prepare(sources, out, cfg, progress=progress, overwrite=overwrite)
+    src_len, tgt_len = _protocol_lengths(protocol, src_len, tgt_len)
+    window = src_len + tgt_len
+    out = Path(out)
+    output_mode(out, sources, overwrite)
+    files, ignored = _protocol_files(protocol, sources)
+    joints_needed = _expected_joints(protocol)
+    skeleton: Skeleton | None = None
+    skipped: list[dict] = []
+    sources_meta: list[dict] = []
+    loaded: list[tuple[Path, Path, protocols.FileRole, Motion, int]] = []
+    for root, path, role in tqdm(files, desc=f"prepare {name}", unit="file", disable=not progress):
+        try:
+            motion = formats.load(path, format=protocol.file_format)
+        except Exception as err:
+            if strict:
+                if isinstance(err, MotionpredError):
+                    raise
+                raise MotionFileError(path, _reason(path, err)) from err
+            skipped.append({"path": str(path), "reason": _reason(path, err)})
+            continue
+        if motion.num_joints < joints_needed or (protocol.file_format == "expmap" and
+                                                 motion.num_joints != joints_needed):
+            raise MotionFileError(path, f"{motion.num_joints} joints, but the {name} protocol reads files of "
+                                  f"{joints_needed} joints ({protocol.data})")
+        if skeleton is None:
+            skeleton = motion.skeleton
+        step = protocol.frame_step_for(motion.fps)
+        if protocol.name == "amass" and motion.num_frames < protocols.amass.MIN_RAW_FRAMES:
+            skipped.append({"path": str(path), "reason": f"{motion.num_frames} frames, fewer than the "
+                            f"{protocols.amass.MIN_RAW_FRAMES} the protocol needs"})
+            continue
+        loaded.append((root, path, role, motion, step))
+        sources_meta.append({"path": str(path), "sha256": _sha256(path), "split": role.split,
+                             "format": protocol.file_format})
+    if skeleton is None:
+        reasons = "; ".join(f"{s['path']}: {s['reason']}" for s in skipped[:5])
+        raise MotionpredError(f"no usable file of the {name} protocol ({len(skipped)} skipped: {reasons})")
+    splits_needed = ("train", "test") + (("validation",) if protocol.validation_tail == 0 else ())
+    for split in splits_needed:
+        if not any(role.split == split for _, _, role, _, _ in loaded):
+            where = ", ".join(map(str, sources))
+            wanted = getattr(protocol.splits[0], split)
+            raise MotionpredError(f"{where}: no usable {split} file of the {name} protocol (expected "
+                                  f"{', '.join(wanted[:4])}{', ...' if len(wanted) > 4 else ''})")
+
+    # clips: decimated exactly as the protocol does; training files lose their tail to validation
+    clip_meta, rot_parts, trans_parts, pos_parts = [], [], [], []
+    has_translation = all(m.root_translation is not None for _, _, _, m, _ in loaded)
+    offset = 0
+    held_out = _validation_tails(protocol, loaded, window)
+    for root, path, role, motion, step in loaded:
+        aa = motion.rotations[::step]  # (T, J, 3): rows 0, step, 2 step, ...
+        trans = motion.root_translation[::step] if has_translation else None
+        pos = protocol_skeletons.protocol_positions(name, aa).numpy()  # (T, J_fk, 3) mm
+        rel = path.relative_to(root).with_suffix("").as_posix()
+        pieces = [(role.split, 0, len(aa), rel)]
+        held = held_out.get(path, 0)
+        if held:
+            pieces = [("train", 0, len(aa) - held, rel), ("validation", len(aa) - held, len(aa), rel + "#tail")]
+        for split, first, last, clip_name in pieces:
+            clip_meta.append({"name": clip_name, "source": str(path), "split": split, "action": role.action,
+                              "subaction": role.subaction, "file_split": role.split, "start": offset,
+                              "frames": last - first, "first_frame": first, "fps": motion.fps / step,
+                              "jump_frames": []})
+            rot_parts.append(aa[first:last].astype(np.float32))
+            pos_parts.append(pos[first:last].astype(np.float32))
+            if has_translation:
+                trans_parts.append(trans[first:last].astype(np.float32))
+            offset += last - first
+
+    # test windows of every rule; validation windows every PROTOCOL_VALIDATION_STRIDE frames
+    test_files = [(i, c["action"], c["subaction"], c["frames"]) for i, c in enumerate(clip_meta) if c["split"] == "test"]
+    rule_windows = {}
+    for rule in protocol.window_rules:
+        pairs = protocol_windows.rule_windows(name, rule.name, test_files, src_len, tgt_len)
+        rule_windows[rule.name] = [[int(f), int(s)] for f, s in pairs]
+    validation = [[i, int(s)] for i, c in enumerate(clip_meta) if c["split"] == "validation"
+                  for s in eval_starts(c["frames"], window, PROTOCOL_VALIDATION_STRIDE)]
+    total_train = sum(len(eval_starts(c["frames"], window, 1)) for c in clip_meta if c["split"] == "train")
+
+    # statistics of the training split, in float64 over the float32 values training reads
+    train_idx = [i for i, c in enumerate(clip_meta) if c["split"] == "train"]
+    train_aa = [rot_parts[i].astype(np.float64) for i in train_idx]
+    train_pos = [pos_parts[i].astype(np.float64) for i in train_idx]
+    flat = np.concatenate([a.reshape(len(a), -1) for a in train_aa])
+    std = flat.std(0)
+    norm = {"mean": flat.mean(0).tolist(), "std": np.where(std < STD_FLOOR, 1.0, std).tolist(),
+            "std_floor": STD_FLOOR, "constant_dims": np.nonzero(std < STD_FLOOR)[0].tolist()}
+    pflat = np.concatenate([p.reshape(len(p), -1) for p in train_pos])
+    pstd = pflat.std(0)
+    pos_norm = {"mean": pflat.mean(0).tolist(), "std": np.where(pstd < STD_FLOOR, 1.0, pstd).tolist(),
+                "std_floor": STD_FLOOR, "units": "mm"}
+    fill = protocol_skeletons.PROTOCOL_JOINTS[name]
+    proto_meta = {
+        "name": name, "src_len": src_len, "tgt_len": tgt_len, "fps": protocol.fps,
+        "label_ms_per_frame": protocol.label_ms_per_frame, "real_ms_per_frame": protocol.real_ms_per_frame,
+        "windows": rule_windows, "xyz_joints": list(fill.used), "position_units": "mm",
+        "validation": (f"the last {protocol.validation_tail:.0%} of each action's training frames (at least one "
+                       f"window), from its longest training file; windows every {PROTOCOL_VALIDATION_STRIDE} frames") if protocol.validation_tail else
+                      f"the protocol's validation files, windows every {PROTOCOL_VALIDATION_STRIDE} frames",
+        "missing": _missing_actions(protocol, clip_meta), "ignored_files": ignored,
+    }
+    if protocol.file_format == "expmap":
+        proto_meta["angle_channels"] = _angle_channels(protocol, rot_parts, trans_parts, clip_meta)
+    meta = {
+        "format": META_FORMAT, "format_version": META_VERSION,
+        "fps": protocol.fps, "src_len": src_len, "tgt_len": tgt_len, "max_jump": kinematics.PAPER_MAX_DELTA,
+        "representation": "aa", "skeleton": skeleton.to_dict(),
+        "eval_windowing": {"name": f"protocol:{name}", "window": window, "stride": PROTOCOL_VALIDATION_STRIDE},
+        "clips": clip_meta,
+        "eval_windows": {"validation": validation, "test": rule_windows[protocol.window_rules[0].name]},
+        "train_windows": {"stride1_total": total_train, "stride1_kept": total_train, "dropped_jump": 0},
+        "normalization": norm, "position_normalization": pos_norm,
+        "kinematics": kinematic_statistics(train_aa, kinematics.PAPER_MAX_DELTA),
+        "position_kinematics": _position_statistics(train_pos),
+        "has_translation": has_translation, "has_positions": True, "protocol": proto_meta,
+        "provenance": {"sources": sources_meta, "skipped": skipped},
+        "config": {"protocol": name, "src_len": src_len, "tgt_len": tgt_len, "strict": strict},
+    }
+    arrays = {"rotations.npy": np.concatenate(rot_parts), "positions.npy": np.concatenate(pos_parts)}
+    if has_translation:
+        arrays["translations.npy"] = np.concatenate(trans_parts)
+    make_parent_folder(out)
+    with sibling_lock(out):
+        _write_prepared(out, output_mode(out, sources, overwrite), arrays, meta)
+    data = PreparedData(out)
+    return PrepareSummary(out=out, rows=data.summary_rows(), dropped_windows=0, skipped=skipped)
+
+
+def _validation_tails(protocol: protocols.Protocol, loaded: list, window: int) -> dict[Path, int]:
+    """Frames held out, at its end, of one training file per action when the protocol has no
+    validation files: `validation_tail` of the action's training frames (at least one window),
+    from its longest file, if that file keeps a training window. {path: frames}."""
+    if protocol.validation_tail <= 0:
+        return {}
+    by_action: dict[str, list[tuple[int, Path]]] = {}
+    for _, path, role, motion, step in loaded:
+        if role.split == "train":
+            by_action.setdefault(role.action, []).append((math.ceil(motion.num_frames / step), path))
+    held = {}
+    for files in by_action.values():
+        frames, path = max(files, key=lambda f: (f[0], str(f[1])))
+        want = max(window, math.ceil(protocol.validation_tail * sum(f for f, _ in files)))
+        if frames - want >= window:
+            held[path] = want
+    return held
+
+
+def _missing_actions(protocol: protocols.Protocol, clips: list[dict]) -> dict[str, list[str]]:
+    """Per split, the protocol's actions without a clip (what a table cannot score or train on)."""
+    if not protocol.actions:
+        return {}
+    missing = {}
+    for split in ("train", "test"):
+        have = {c["action"] for c in clips if c["file_split"] == split}
+        missing[split] = [a for a in protocol.actions if a not in have]
+    return missing
+
+
+def _angle_channels(protocol: protocols.Protocol, rot_parts: list[np.ndarray], trans_parts: list[np.ndarray],
+                    clips: list[dict]) -> list[int]:
+    """The exp-map row channels the angle models of the reference codes predict (§1, §3a): H3.6M's
+    fixed 48; CMU's computed as LTD does: std >= 1e-4 over the downsampled frames of every
+    training file (validation tails included: they are training files), then the first 6 dropped."""
+    if protocol.angle_channels:
+        return list(protocol.angle_channels)
+    rows = []
+    for i, c in enumerate(clips):
+        if c["file_split"] == "train":
+            trans = trans_parts[i] if trans_parts else np.zeros((len(rot_parts[i]), 3), np.float32)
+            rows.append(np.concatenate([trans, rot_parts[i].reshape(len(trans), -1)], axis=1).astype(np.float64))
+    std = np.concatenate(rows).std(0)
+    return [int(c) for c in np.nonzero(std >= STD_FLOOR)[0][EXPMAP_GLOBAL_CHANNELS:]]
+
+
+# ----------------------------------------------------------------------------------------------
 # reading a prepared folder
 
 # The meta.json keys that reading a prepared folder needs.
@@ -614,6 +865,11 @@ class PreparedData:
             raise MotionFileError(self.root / "rotations.npy", f"shape {self.rotations.shape}, expected "
                                   f"({frames}, {len(self.skeleton)}, 3) as meta.json says; prepare the data again")
         self.translations = self._array("translations.npy") if self.meta["has_translation"] else None
+        # a protocol folder (prepare --protocol): joint positions of the protocol's FK, (F, J_fk, 3) mm
+        self.positions = self._array("positions.npy") if self.meta.get("has_positions") else None
+        if self.positions is not None and (self.positions.ndim != 3 or self.positions.shape[0] != self.rotations.shape[0]):
+            raise MotionFileError(self.root / "positions.npy", f"shape {self.positions.shape}, expected "
+                                  f"({self.rotations.shape[0]}, J, 3); prepare the data again")
 
     def _array(self, name: str) -> np.ndarray:
         """A memory-mapped array of the folder; MotionFileError naming it when missing or unreadable."""
@@ -628,6 +884,27 @@ class PreparedData:
     @property
     def fps(self) -> float:
         return float(self.meta["fps"])
+
+    @property
+    def protocol(self) -> dict | None:
+        """The protocol section of meta.json (name, lengths, window rules, joints), None for a
+        folder made by plain `prepare`."""
+        return self.meta.get("protocol")
+
+    @property
+    def xyz_joints(self) -> list[int]:
+        """The FK joints an "xyz" model predicts (the protocol's predicted joints)."""
+        if self.positions is None or not self.protocol:
+            raise MotionpredError(f"{self.root}: no joint positions; the xyz representation needs a folder made "
+                                  "by `motionpred prepare --protocol cmu-li|h36m|amass`")
+        return list(self.protocol["xyz_joints"])
+
+    def protocol_windows(self, rule: str) -> np.ndarray:
+        """(N, 2) (clip index, start) of the test windows of window rule `rule`."""
+        rules = (self.protocol or {}).get("windows", {})
+        if rule not in rules:
+            raise MotionpredError(f"{self.root}: no test windows of rule {rule!r}; it has: {', '.join(rules) or 'none'}")
+        return np.asarray(rules[rule], dtype=np.int64).reshape(-1, 2)
 
     @property
     def src_len(self) -> int:
@@ -697,15 +974,30 @@ class PreparedData:
         return sorted(rows.values(), key=lambda r: (order[r["split"]], r["action"]))
 
 
+SOURCES = ("rotations", "positions")
+
+
 class WindowDataset(torch.utils.data.Dataset):
     """Windows of a prepared folder as (src, tgt) float32 tensors of raw axis-angle radians,
-    shaped (src_len, J*3) and (tgt_len, J*3). Windows are sliced from the memory map on access,
-    never materialised. Normalisation is the caller's (the model wrapper's) business."""
+    shaped (src_len, J*3) and (tgt_len, J*3); with ``source="positions"`` (a protocol folder)
+    the joint positions of the protocol's predicted joints in mm instead, (src_len, P*3).
+    Windows are sliced from the memory map on access, never materialised. Normalisation is the
+    caller's (the model wrapper's) business. ``windows`` (N, 2) replaces the split's windows
+    (e.g. the test windows of a protocol's window rule)."""
 
-    def __init__(self, data: PreparedData | str | os.PathLike, split: str, stride: int = 1):
+    def __init__(self, data: PreparedData | str | os.PathLike, split: str, stride: int = 1,
+                 source: str = "rotations", windows: np.ndarray | None = None):
         self.data = data if isinstance(data, PreparedData) else PreparedData(data)
         self.split = split
-        self.index = self.data.windows(split, stride)  # (N, 2)
+        if source not in SOURCES:
+            raise MotionpredError(f"unknown window source {source!r}; known: {', '.join(SOURCES)}")
+        self.source = source
+        if source == "positions":
+            self.array = self.data.positions[:, self.data.xyz_joints] if self.data.positions is not None else None
+            self.array = np.ascontiguousarray(self.array)  # (F, P, 3): small enough to hold (P*3 floats a frame)
+        else:
+            self.array = self.data.rotations
+        self.index = self.data.windows(split, stride) if windows is None else np.asarray(windows, np.int64).reshape(-1, 2)
         self.src_len, self.tgt_len = self.data.src_len, self.data.tgt_len
 
     def __len__(self) -> int:
@@ -714,7 +1006,7 @@ class WindowDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         clip, start = self.index[i]
         first = self.data.clips[clip]["start"] + start
-        window = np.asarray(self.data.rotations[first:first + self.src_len + self.tgt_len])  # (W, J, 3)
+        window = np.asarray(self.array[first:first + self.src_len + self.tgt_len])  # (W, J, 3)
         window = torch.from_numpy(window.reshape(window.shape[0], -1).copy())  # (W, J*3)
         return window[:self.src_len], window[self.src_len:]
 
@@ -724,7 +1016,7 @@ class WindowDataset(torch.utils.data.Dataset):
         idx = self.index[positions]  # (B, 2)
         starts = np.asarray([self.data.clips[c]["start"] for c in idx[:, 0]], dtype=np.int64) + idx[:, 1]
         frames = starts[:, None] + np.arange(self.src_len + self.tgt_len)  # (B, W)
-        window = np.asarray(self.data.rotations[frames.reshape(-1)])  # (B*W, J, 3)
+        window = np.asarray(self.array[frames.reshape(-1)])  # (B*W, J, 3)
         window = torch.from_numpy(window.reshape(len(idx), frames.shape[1], -1))  # (B, W, J*3)
         return window[:, :self.src_len], window[:, self.src_len:]
 

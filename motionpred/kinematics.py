@@ -17,7 +17,10 @@ import torch
 
 from motionpred import rotations
 
-KINEMATICS = ("aa", "rot")
+KINEMATICS = ("aa", "rot")  # of joint rotations
+# Of joint positions (the "xyz" representation): plain finite differences, in the positions' units.
+POSITION_KINEMATICS = "xyz"
+KINDS = KINEMATICS + (POSITION_KINEMATICS,)
 # The paper's threshold for an axis-angle wrap, rad/frame and rad/frame^2.
 PAPER_MAX_DELTA = 4.0
 
@@ -52,7 +55,10 @@ def velocity(aa: torch.Tensor, kind: str, max_delta: float = PAPER_MAX_DELTA) ->
     if kind == "rot":
         vel = rot_velocity(aa)
         return vel, torch.ones_like(vel, dtype=torch.bool)
-    raise ValueError(f"unknown kinematics {kind!r}; known: {', '.join(KINEMATICS)}")
+    if kind == POSITION_KINEMATICS:
+        vel = _diff(aa)
+        return vel, torch.ones_like(vel, dtype=torch.bool)
+    raise ValueError(f"unknown kinematics {kind!r}; known: {', '.join(KINDS)}")
 
 
 def acceleration(aa: torch.Tensor, kind: str, max_delta: float = PAPER_MAX_DELTA) -> tuple[torch.Tensor, torch.Tensor]:
@@ -62,7 +68,10 @@ def acceleration(aa: torch.Tensor, kind: str, max_delta: float = PAPER_MAX_DELTA
     if kind == "rot":
         acc = _diff(rot_velocity(aa))
         return acc, torch.ones_like(acc, dtype=torch.bool)
-    raise ValueError(f"unknown kinematics {kind!r}; known: {', '.join(KINEMATICS)}")
+    if kind == POSITION_KINEMATICS:
+        acc = _diff(_diff(aa))
+        return acc, torch.ones_like(acc, dtype=torch.bool)
+    raise ValueError(f"unknown kinematics {kind!r}; known: {', '.join(KINDS)}")
 
 
 def velocity_and_acceleration(aa: torch.Tensor, kind: str, max_delta: float = PAPER_MAX_DELTA

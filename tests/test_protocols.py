@@ -116,13 +116,17 @@ def test_cmu60_is_prepares_default():
     assert str(PROTOCOL_EVAL_STRIDE) in cmu60.window_rules[0].description
 
 
-def test_nothing_imports_protocols():
-    """Imports point down the chain: protocols may import errors and tables; only cli imports protocols."""
-    package = Path(protocols.__file__).parents[1]
+def test_protocols_import_only_below_them():
+    """Imports point down the chain: a protocol is plain data over rotations and skeletons; the
+    modules that read files (dataset) and score (evaluate) import it, never the reverse."""
+    allowed = {"motionpred.errors", "motionpred.rotations", "motionpred.skeleton", "motionpred.protocols"}
+    package = Path(protocols.__file__).parent
     for path in package.rglob("*.py"):
-        if path.name == "cli.py" or "protocols" in path.relative_to(package).parts:
-            continue
-        assert "motionpred.protocols" not in path.read_text(encoding="utf-8"), path
+        for line in path.read_text(encoding="utf-8").splitlines():
+            words = line.split()
+            if words[:1] in (["from"], ["import"]) and len(words) > 1 and words[1].startswith("motionpred"):
+                module = words[1] + ("." + words[3].rstrip(",") if words[1] == "motionpred" else "")
+                assert any(module == a or module.startswith(a + ".") for a in allowed), (path.name, line)
 
 
 # --- H3.6M window rules -----------------------------------------------------------------------

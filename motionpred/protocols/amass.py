@@ -4,8 +4,10 @@ every 5th start, 18 joints of a mean-shape SMPL-H skeleton, MPJPE in mm with win
 
 from __future__ import annotations
 
-from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, JointSet, Metric, Protocol, Splits,
-                                       WindowRule)
+from pathlib import PurePosixPath
+
+from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, FileRole, JointSet, Metric, Protocol,
+                                       Splits, Table, WindowRule)
 
 STEP_DIVISOR = 25  # step = int(mocap_framerate // 25)
 WINDOW_STRIDE = 5  # HisRep --skip_rate 5, siMLPe shift_step 5
@@ -13,6 +15,22 @@ TRAIN = ("CMU", "MPI_Limits", "TotalCapture", "Eyes_Japan_Dataset", "KIT", "EKUT
 VALIDATION = ("HumanEva", "MPI_HDM05", "SFU", "MPI_mosh")
 TEST = ("BioMotionLab_NTroje",)
 NUM_BODY_JOINTS = 22  # SMPL-H's first 22 joints; the 30 hand joints are dropped
+# siMLPe skips files with fewer raw frames (they give no window after decimation anyway).
+MIN_RAW_FRAMES = 75
+
+
+def assign(rel: PurePosixPath) -> FileRole | None:
+    """The role of a file at `rel`: <dataset>/<subject>/<file>.npz (any depth below the dataset
+    folder) of a dataset in the train, validation or test lists; None for anything else."""
+    if rel.suffix.lower() != ".npz":
+        return None
+    for part in rel.parts[:-1]:
+        for split, names in (("train", TRAIN), ("validation", VALIDATION), ("test", TEST)):
+            if part in names:
+                return FileRole(split=split, action=part)
+    return None
+
+
 SCORED_JOINTS = tuple(range(4, NUM_BODY_JOINTS))  # joints 0-3 are constant once the root rotation is zeroed
 SCORED_NAMES = ("L_knee", "R_knee", "spine2", "L_ankle", "R_ankle", "spine3", "L_foot", "R_foot", "neck",
                 "L_collar", "R_collar", "head", "L_shoulder", "R_shoulder", "L_elbow", "R_elbow", "L_wrist",
@@ -53,5 +71,6 @@ PROTOCOL = Protocol(
     cumulative=False,
     label_ms_per_frame=MS_PER_FRAME_25FPS,
     real_ms_per_frame=None,  # 40 ms at 100/250 Hz, 33.3 ms at 60/120 Hz
+    tables=(Table("3d-stride5", "mpjpe", "stride5", "HisRep, siMLPe (AMASS-BMLrub)"),),
     notes=("files with fewer than 75 raw frames give no window (siMLPe skips them)",),
 )

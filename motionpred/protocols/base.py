@@ -66,6 +66,30 @@ class LengthVariant:
 
 
 @dataclass(frozen=True)
+class FileRole:
+    """What a protocol makes of one file of its layout (a protocol module's `assign`)."""
+
+    split: str  # "train", "validation" or "test"
+    action: str  # the action (H3.6M, CMU) or the AMASS dataset the file belongs to
+    subaction: int | None = None  # H3.6M: 1 or 2 (the S5 window rules draw from both)
+
+
+@dataclass(frozen=True)
+class Table:
+    """One published table: a metric on the windows of one rule, scored as one reference code does.
+
+    `motionpred evaluate --protocol NAME` reports every table of the protocol side by side, so a
+    user sees which published variant a number matches."""
+
+    name: str  # "3d-all", "angles-srnn8", ...
+    metric: str  # "euler_l2" (needs a rotation model) or "mpjpe"
+    window_rule: str  # a WindowRule's name
+    used_by: str  # the papers (and code) whose tables this reproduces; "" when none publishes it
+    channels: str = "all"  # euler_l2: "all" (LTD, HisRep) or "gt_std" (Martinez); see metrics.EULER_L2_CHANNELS
+    fill: str = "ground_truth"  # euler_l2: unpredicted channels from the "ground_truth" or the "train_mean"
+
+
+@dataclass(frozen=True)
 class Protocol:
     """A named benchmark protocol (see the module docstring for the conventions)."""
 
@@ -91,6 +115,26 @@ class Protocol:
     label_ms_per_frame: float  # the tables' milliseconds per kept frame (the ms labels)
     real_ms_per_frame: float | None  # the files' real spacing after decimation; None when it varies per file
     notes: tuple[str, ...] = ()  # caveats a user comparing numbers must know
+    tables: tuple[Table, ...] = ()  # the published tables `evaluate --protocol` reports; () : fairmotion's report
+    # When the splits name no validation files: the share of each training file's frames, at its
+    # end, held out as validation windows (checkpoints are chosen on them, never on test windows).
+    validation_tail: float = 0.0
+    # Exp-map protocols: the row channels angle models predict when the reference fixes them
+    # (H3.6M's 48); () when they are computed from the training files (CMU: std >= 1e-4, less 0-5).
+    angle_channels: tuple[int, ...] = ()
+
+    def window_rule(self, name: str) -> WindowRule:
+        """The window rule called `name`; KeyError listing the known ones otherwise."""
+        for rule in self.window_rules:
+            if rule.name == name:
+                return rule
+        raise KeyError(f"protocol {self.name!r} has no window rule {name!r}; known: "
+                       f"{', '.join(r.name for r in self.window_rules)}")
+
+    @property
+    def pooled(self) -> bool:
+        """True when windows are pooled (AMASS); False when the tables average per action first."""
+        return not self.actions
 
     def horizon_labels_ms(self, tgt_len: int | None = None) -> tuple[float, ...]:
         """The tables' time labels of the horizons that a `tgt_len`-frame output reaches."""
@@ -115,6 +159,9 @@ class Protocol:
             raise ValueError(f"protocol {self.name!r} derives its frame step from each file's fps; pass file_fps")
         return max(1, int(file_fps // self.step_divisor))
 
+
+# Exp-map rows: columns 0-2 root translation, 3-5 root rotation; never predicted, zeroed by the metric.
+EXPMAP_GLOBAL_CHANNELS = 6
 
 # The published tables' horizons at 25 fps (protocols.md §0.5): output frames 1, 3, 7, 9 (80-400 ms,
 # short term), 13, 17, 21, 24 (560, 720, 880, 1000 ms); 17 and 21 are HisRep's, siMLPe's and AMASS's.

@@ -7,8 +7,10 @@ Time labels: the tables label every kept frame 40 ms (as if 25 fps), but the fil
 
 from __future__ import annotations
 
-from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, JointSet, LengthVariant, Metric,
-                                       Protocol, Splits, WindowRule)
+from pathlib import PurePosixPath
+
+from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, FileRole, JointSet, LengthVariant,
+                                       Metric, Protocol, Splits, Table, WindowRule)
 from motionpred.protocols.windows import CMU_DRAWS, SEED
 
 SOURCE_FPS = 120.0  # ../shared/data/README.md; the reference code never states it
@@ -24,6 +26,23 @@ DUPLICATE_SOURCES = (15, 15, 15, 23, 23, 32, 32)
 STATIC_JOINTS = (0, 1, 2, 7, 8, 13)  # copied from the ground truth
 ANGLE_CHANNELS = 64  # §3a: training std >= 1e-4, first 6 dropped
 SKELETON_SCALE = 70  # §3: the FK offsets are 70x the table's values
+SPLIT_FOLDERS = ("train", "test")
+# The reference codes have no validation set (PGBIG and LTD choose checkpoints on the test
+# windows); motionpred holds out a tenth of each action's training frames instead: the end of
+# its longest training file (dataset.prepare_protocol).
+VALIDATION_TAIL = 0.1
+
+
+def assign(rel: PurePosixPath) -> FileRole | None:
+    """The role of a file at `rel` (relative to the folder given to prepare): .../{train,test}/<action>/<file>.txt
+    for the 8 actions; None for anything else (walking_extra, other folders)."""
+    parts = rel.parts
+    if len(parts) < 3 or rel.suffix.lower() != ".txt":
+        return None
+    split, action = parts[-3].lower(), parts[-2]
+    if split not in SPLIT_FOLDERS or action not in ACTIONS:
+        return None
+    return FileRole(split=split, action=action)
 
 PROTOCOL = Protocol(
     name="cmu-li",
@@ -74,7 +93,16 @@ PROTOCOL = Protocol(
     cumulative=False,
     label_ms_per_frame=MS_PER_FRAME_25FPS,
     real_ms_per_frame=1000.0 * FRAME_STEP / SOURCE_FPS,
+    tables=(
+        Table("angles-ltd8", "euler_l2", "ltd8", "LTD (main_cmu.py)"),
+        Table("angles-all", "euler_l2", "all", ""),
+        Table("3d-ltd8", "mpjpe", "ltd8", "LTD (main_cmu_3d.py)"),
+        Table("3d-all", "mpjpe", "all", "PGBIG, MSR-GCN (released results)"),
+    ),
+    validation_tail=VALIDATION_TAIL,
     notes=("the tables' ms labels assume 40 ms per kept frame; the files' real spacing is 16.7 ms, so "
            "'1000 ms' is 417 ms of motion",
-           "LTD's README reports 80, 160, 320, 400, 1000 ms; PGBIG adds 560 ms"),
+           "LTD's README reports 80, 160, 320, 400, 1000 ms; PGBIG adds 560 ms",
+           "the reference codes have no validation split; motionpred validates on the end of each action's "
+           "longest training file (a tenth of the action's training frames)"),
 )

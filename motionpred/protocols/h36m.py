@@ -4,8 +4,11 @@ MSR-GCN score them (protocols.md §0-§2): angles on the 8 SRNN windows, 3D MPJP
 
 from __future__ import annotations
 
-from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, JointSet, LengthVariant, Metric,
-                                       Protocol, Splits, WindowRule)
+import re
+from pathlib import PurePosixPath
+
+from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, FileRole, JointSet, LengthVariant,
+                                       Metric, Protocol, Splits, Table, WindowRule)
 from motionpred.protocols.windows import SEED
 
 SOURCE_FPS = 50.0
@@ -30,6 +33,25 @@ ANGLE_CHANNELS = (6, 7, 8, 9, 12, 13, 14, 15, 21, 22, 23, 24, 27, 28, 29, 30, *r
                   60, 61, 62, *range(75, 82), 84, 85, 86)
 
 TRAIN = tuple(f"S{n}" for n in (1, 6, 7, 8, 9))
+VALIDATION = ("S11",)
+TEST = ("S5",)
+_SUBJECT = re.compile(r"^S\d+$")
+_FILE = re.compile(r"^(?P<action>[a-z]+)_(?P<subaction>[12])\.txt$")
+
+
+def assign(rel: PurePosixPath) -> FileRole | None:
+    """The role of a file at `rel`: .../S<n>/<action>_<1|2>.txt of the 15 actions and the subjects of
+    the LTD/HisRep/PGBIG split (S1, S6-S9 train, S11 validation, S5 test); None for anything else."""
+    parts = rel.parts
+    match = _FILE.match(rel.name.lower())
+    if len(parts) < 2 or not _SUBJECT.match(parts[-2]) or match is None or match["action"] not in ACTIONS:
+        return None
+    subject = parts[-2]
+    split = "train" if subject in TRAIN else "validation" if subject in VALIDATION else \
+        "test" if subject in TEST else None
+    if split is None:
+        return None
+    return FileRole(split=split, action=match["action"], subaction=int(match["subaction"]))
 
 
 def _names(indices: tuple[int, ...]) -> tuple[str, ...]:
@@ -56,7 +78,7 @@ PROTOCOL = Protocol(
         LengthVariant(10, 25, "LTD (long term), PGBIG, MSR-GCN 3D"),
     ),
     splits=(
-        Splits(train=TRAIN, validation=("S11",), test=("S5",), used_by="LTD, HisRep, PGBIG, siMLPe"),
+        Splits(train=TRAIN, validation=VALIDATION, test=TEST, used_by="LTD, HisRep, PGBIG, siMLPe"),
         Splits(train=TRAIN + ("S11",), validation=(), test=("S5",), used_by="Martinez"),
     ),
     window_rules=(
@@ -101,6 +123,16 @@ PROTOCOL = Protocol(
     cumulative=False,
     label_ms_per_frame=MS_PER_FRAME_25FPS,
     real_ms_per_frame=MS_PER_FRAME_25FPS,
+    angle_channels=ANGLE_CHANNELS,
+    tables=(
+        Table("angles-srnn8", "euler_l2", "srnn8", "LTD, HisRep (angles)"),
+        Table("angles-srnn8-martinez", "euler_l2", "srnn8-martinez", "Martinez et al. (translate.py)",
+              channels="gt_std", fill="train_mean"),
+        Table("3d-srnn8", "mpjpe", "srnn8", "LTD (3D)"),
+        Table("3d-256", "mpjpe", "256", "HisRep, siMLPe (3D)"),
+        Table("3d-all", "mpjpe", "all", "PGBIG"),
+        Table("3d-all-msrgcn", "mpjpe", "all-msrgcn", "MSR-GCN"),
+    ),
     notes=("published angle numbers use srnn8; published HisRep/siMLPe 3D numbers use 256, PGBIG's use all",
            "the data is licence-restricted: the window rules are checked against the draws of protocols.md §5"),
 )

@@ -31,7 +31,8 @@ __all__ = [
     "CMU_NAMES", "CMU_PARENTS", "CMU_OFFSET_SCALE", "CMU_OFFSETS_UNSCALED", "CMU_JOINTS",
     "AMASS_NAMES", "AMASS_PARENTS", "AMASS_REST_JOINTS_M", "AMASS_JOINTS", "AMASS_SMPLH_JOINTS",
     "MM_PER_M", "h36m_skeleton", "cmu_skeleton", "amass_skeleton", "benchmark_forward_kinematics",
-    "expmap_rows_to_positions", "smplh_poses_to_positions",
+    "expmap_rows_to_positions", "smplh_poses_to_positions", "PROTOCOL_SKELETONS", "PROTOCOL_JOINTS",
+    "protocol_positions",
 ]
 
 # Exp-map rows (H3.6M 99, CMU 117 columns): columns 0-2 root translation, then one triplet per
@@ -250,3 +251,21 @@ def smplh_poses_to_positions(poses: np.ndarray | torch.Tensor,
     aa = x[..., : skeleton.num_joints, :]  # (..., 22, 3): the body joints, hands dropped
     with torch.no_grad():
         return benchmark_forward_kinematics(skeleton, rotations.aa_to_rotmat(aa)).numpy()
+
+
+# The FK skeleton and the joint rule of each protocol that scores 3D positions.
+PROTOCOL_SKELETONS = {"cmu-li": cmu_skeleton, "h36m": h36m_skeleton, "amass": amass_skeleton}
+PROTOCOL_JOINTS = {"cmu-li": CMU_JOINTS, "h36m": H36M_JOINTS, "amass": AMASS_JOINTS}
+
+
+def protocol_positions(protocol: str, aa: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """Joint positions of a protocol's benchmark FK from a clip's axis-angle rotations:
+    (..., J, 3) radians (J >= the FK skeleton's joints; AMASS's first 22 are its body joints) ->
+    (..., J_fk, 3) in mm (the benchmarks' unit), on aa's device; float64 for a numpy input.
+    Differentiable for a tensor input."""
+    skeleton = PROTOCOL_SKELETONS[protocol]()
+    x = aa if isinstance(aa, torch.Tensor) else torch.as_tensor(np.asarray(aa), dtype=torch.float64)
+    if x.shape[-1] != 3 or x.ndim < 2 or x.shape[-2] < skeleton.num_joints:
+        raise ValueError(f"protocol_positions: expected (..., J >= {skeleton.num_joints}, 3) axis-angle for "
+                         f"{protocol}, got {tuple(x.shape)}")
+    return benchmark_forward_kinematics(skeleton, rotations.aa_to_rotmat(x[..., :skeleton.num_joints, :]))

@@ -15,7 +15,7 @@ file name. The seeded rules use NumPy's legacy Mersenne-Twister ``RandomState``,
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -143,7 +143,53 @@ def cmu_all_windows(lengths: Mapping[str, int], src_len: int, tgt_len: int,
     return [(name, s) for name, frames in lengths.items() for s in strided_starts(frames, src_len, tgt_len, stride)]
 
 
-__all__ = ["CMU_DRAWS", "CMU_SPAN", "DRAW_PREFIX", "H36M_256_ITERATIONS", "H36M_LOW", "H36M_SUFFIX",
+def rule_windows(protocol: str, rule: str, files: Sequence[tuple[int, str, int | None, int]], src_len: int,
+                 tgt_len: int) -> list[tuple[int, int]]:
+    """The test windows of window rule `rule` of `protocol` ("cmu-li", "h36m", "amass") as (file, start)
+    pairs, for test files given as (file, action, subaction, downsampled frames).
+
+    Windows that do not fit in their file (a negative start when I > 50 for the seeded rules, an
+    end past T) are left out; the caller states how many (a published table has them all)."""
+    lengths = {f: frames for f, _, _, frames in files}
+    if protocol == "cmu-li":
+        if rule == "ltd8":
+            windows = [pair for f, _, _, frames in files if frames > CMU_SPAN
+                       for pair in cmu_ltd_windows({f: frames}, src_len)]
+        elif rule == "all":
+            windows = cmu_all_windows(lengths, src_len, tgt_len)
+        else:
+            raise MotionpredError(f"cmu-li has no window rule {rule!r}; known: ltd8, all")
+    elif protocol == "amass":
+        if rule != "stride5":
+            raise MotionpredError(f"amass has no window rule {rule!r}; known: stride5")
+        windows = [(f, s) for f, frames in lengths.items() for s in strided_starts(frames, src_len, tgt_len, 5)]
+    elif protocol == "h36m":
+        by_action: dict[str, dict[int, tuple[int, int]]] = {}
+        for f, action, subaction, frames in files:
+            by_action.setdefault(action, {})[int(subaction)] = (f, frames)
+        windows = []
+        for action, subs in by_action.items():
+            if set(subs) != set(SUBACTIONS):
+                continue  # the rules draw from both subactions: an action missing one is not scored
+            (f1, t1), (f2, t2) = subs[1], subs[2]
+            key = {1: f1, 2: f2}
+            if rule in ("srnn8", "srnn8-martinez"):
+                order = "interleaved" if rule == "srnn8-martinez" else "grouped"
+                pairs = h36m_srnn_windows(t1, t2, src_len, order) if min(t1, t2) > H36M_LOW + 150 else []
+            elif rule == "256":
+                pairs = h36m_256_windows(t1, t2, src_len) if min(t1, t2) > H36M_LOW + 150 else []
+            elif rule in ("all", "all-msrgcn"):
+                pairs = h36m_all_windows(t1, t2, src_len, tgt_len, "pgbig" if rule == "all" else "msrgcn")
+            else:
+                raise MotionpredError(f"h36m has no window rule {rule!r}; known: srnn8, srnn8-martinez, 256, all, "
+                                      "all-msrgcn")
+            windows.extend((key[sub], start) for sub, start in pairs)
+    else:
+        raise MotionpredError(f"protocol {protocol!r} has no test-window rules")
+    return [(f, s) for f, s in windows if s >= 0 and s + src_len + tgt_len <= lengths[f]]
+
+
+__all__ = ["rule_windows", "CMU_DRAWS", "CMU_SPAN", "DRAW_PREFIX", "H36M_256_ITERATIONS", "H36M_LOW", "H36M_SUFFIX",
            "MSRGCN_MARGIN", "SEED", "SRNN_ITERATIONS", "cmu_all_windows", "cmu_draws", "cmu_ltd_windows",
            "downsampled_length", "h36m_256_windows", "h36m_all_windows", "h36m_draws", "h36m_srnn_windows",
            "msrgcn_all_starts", "strided_starts"]
