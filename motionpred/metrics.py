@@ -36,7 +36,6 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from motionpred import kinematics, rotations
 from motionpred.skeleton import Skeleton
@@ -99,8 +98,9 @@ def euler_angles(rotmat: ArrayLike) -> np.ndarray:
     """Euler angles as fairmotion computes them: scipy's from_matrix(...).as_euler("XYZ").
 
     (..., 3, 3) -> (..., 3), radians; the middle angle in [-pi/2, pi/2], the others in (-pi, pi].
-    scipy, not ``rotations.rotmat_to_euler``, so that non-orthonormal matrices are projected to
-    the nearest rotation and gimbal lock is resolved exactly as in fairmotion.
+    scipy (through ``rotations.rotmat_to_euler_np``), not the torch ``rotations.rotmat_to_euler``,
+    so that non-orthonormal matrices are projected to the nearest rotation and gimbal lock is
+    resolved exactly as in fairmotion.
     """
     r = _to_numpy(rotmat)
     if r.ndim < 2 or r.shape[-2:] != (3, 3):
@@ -109,10 +109,7 @@ def euler_angles(rotmat: ArrayLike) -> np.ndarray:
         # scipy's projection (an SVD) would fail with an unhelpful LinAlgError
         bad = int((~np.isfinite(r)).any(axis=(-1, -2)).sum())
         raise ValueError(f"euler_angles: {bad} of the rotation matrices contain NaN or inf")
-    flat = r.reshape(-1, 3, 3)  # (M, 3, 3)
-    if flat.shape[0] == 0:
-        return np.zeros(r.shape[:-2] + (3,))
-    return Rotation.from_matrix(flat).as_euler(EULER_ORDER).reshape(r.shape[:-2] + (3,))
+    return rotations.rotmat_to_euler_np(r, EULER_ORDER)  # (..., 3)
 
 
 def euler_used_dims(tgt_rotmat: ArrayLike, joints: Sequence[int] | None = None) -> np.ndarray:
@@ -378,10 +375,8 @@ def expmap_to_euler_srnn(channels: ArrayLike) -> np.ndarray:
     x = _to_numpy(channels)
     if x.ndim < 1 or x.shape[-1] % 3 != 0:
         raise ValueError(f"expmap_to_euler_srnn: expected (..., 3K) exp-map channels, got {x.shape}")
-    triplets = torch.from_numpy(x.reshape(x.shape[:-1] + (x.shape[-1] // 3, 3)))  # (..., K, 3)
-    with torch.no_grad():
-        euler = rotations.rotmat_to_euler_srnn(rotations.aa_to_rotmat(triplets))  # (..., K, 3)
-    return euler.numpy().reshape(x.shape)
+    triplets = x.reshape(x.shape[:-1] + (x.shape[-1] // 3, 3))  # (..., K, 3)
+    return rotations.aa_to_euler_srnn_np(triplets).reshape(x.shape)
 
 
 def fill_from_ground_truth(pred: ArrayLike, gt: ArrayLike, indices: Sequence[int],

@@ -6,9 +6,9 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from motionpred.errors import MotionpredError
+from motionpred.rotations import slerp_aa_np
 from motionpred.skeleton import MAX_LENGTH, Skeleton, short_name
 
 # A source/target fps ratio this close to an integer k is treated as exact decimation by k:
@@ -161,10 +161,7 @@ class Motion:
                 f"({values * 8 / 2 ** 30:.3g} GiB); the limit is {MAX_RESAMPLED_VALUES:.3g} values "
                 f"({MAX_RESAMPLED_VALUES * 8 / 2 ** 30:.3g} GiB)")
         t_out = np.arange(0.0, stop, 1.0 / fps)  # (T',)
-        out = np.empty((t_out.shape[0], self.num_joints, 3))
-        for j in range(self.num_joints):
-            slerp = Slerp(t_src, Rotation.from_rotvec(self.rotations[:, j]))
-            out[:, j] = slerp(t_out).as_rotvec()
+        out = slerp_aa_np(t_src, self.rotations, t_out)  # (T', J, 3), each joint on its own
         trans = None
         if self.root_translation is not None:
             trans = np.stack([np.interp(t_out, t_src, self.root_translation[:, k]) for k in range(3)], -1)

@@ -1,35 +1,64 @@
-"""Differentiable rotation conversions in torch, for any batch shape.
+"""Rotation conversions, for any batch shape: the one rotation vocabulary of motionpred.
+
+Two families share one set of names and conventions:
+- torch (no suffix): differentiable, float32 or float64, used by models, losses and kinematics;
+- numpy (suffix ``_np``): float64 numpy arrays in and out, not differentiable, used by the file
+  readers and writers, `Motion.resample` and the metrics. Some are written out in numpy (the
+  readers' hot path: scipy is 10-20x slower there); the others call scipy, where agreement with
+  scipy to the last bit is the point (fairmotion's metric) or scipy is the reference anyway.
 
 Glossary (one vocabulary, used everywhere in motionpred)
 - aa:     axis-angle / rotation vector / exponential map, (..., 3), radians; |aa| is the angle.
 - rotmat: rotation matrix, (..., 3, 3), acting on column vectors (x' = R @ x).
 - quat:   unit quaternion, (..., 4), **scalar last (x, y, z, w)** as scipy and roma store it;
-          q and -q are the same rotation; conversions to quat return w >= 0.
+          q and -q are the same rotation; conversions to quat return w >= 0 (the torch ones;
+          `euler_to_quat_np` returns the product as composed, either sign).
 - sixd:   the 6D representation of Zhou et al. 2019, (..., 6): the first two columns of the
           rotation matrix, concatenated (column 0 then column 1).
-- euler:  three angles in radians, (..., 3), in an order string following scipy: upper case
-          ("XYZ", "ZYX", ...) is intrinsic (rotate about the moving axes, R = R_X(a) R_Y(b) R_Z(c)),
-          lower case ("xyz") is extrinsic (fixed axes, R = R_z(c) R_y(b) R_x(a)).
-          fairmotion's Euler metric uses scipy's as_euler("XYZ"); BVH channel lists are intrinsic
-          in the order written (Zrotation Yrotation Xrotation -> "ZYX").
-- euler_srnn: the exp-map benchmarks' Euler angles (SRNN's RotMat2Euler, used by Martinez et al.,
-          LTD, HisRep, siMLPe and PGBIG), (..., 3) = (E1, E2, E3) radians: the extrinsic "xyz"
-          decomposition of the *transposed* matrix, R^T = R_z(E3) R_y(E2) R_x(E1), with the
-          benchmark's own answer where R[0, 2] is exactly +-1; see `rotmat_to_euler_srnn`.
+- euler:  angles in radians, (..., n), about the axes an order string names, following scipy:
+          upper case ("XYZ", "ZYX", ...) is intrinsic (about the moving axes, R = R_X(a) R_Y(b) R_Z(c)),
+          lower case ("xyz") is extrinsic (about the fixed axes, R = R_z(c) R_y(b) R_x(a)), and the
+          extrinsic "abc" is the intrinsic "CBA" of the reversed angles. R_X(a) is the rotation by a
+          about x: [[1, 0, 0], [0, cos a, -sin a], [0, sin a, cos a]], and likewise for y and z.
+- euler_srnn: the exp-map benchmarks' Euler angles, see below.
 
-Every function works in float32 and float64 and keeps gradients finite at the zero rotation:
+Units: radians everywhere. Files that store degrees (BVH, most AMC) are converted by their reader
+(np.deg2rad) or writer (np.rad2deg) at the file boundary, never here.
+
+The Euler conventions in use (the order strings above)
+- BVH: each joint's CHANNELS line, intrinsic, in the order written: ``Zrotation Yrotation
+  Xrotation`` (a, b, c) is "ZYX", R = R_Z(a) R_Y(b) R_X(c). Any length (1-3 channels) and
+  repeated axes occur, hence `euler_to_quat_np` takes any sequence; the writer uses "ZYX".
+- ASF/AMC: rotations about the fixed axes, applied in the sequence the bone's ``axis`` order
+  (or the root's ``order`` line) names: ``XYZ`` is extrinsic "xyz", R = R_z(rz) R_y(ry) R_x(rx).
+- fairmotion's Euler MAE: scipy's intrinsic "XYZ", ``Rotation.from_matrix(R).as_euler("XYZ")``,
+  i.e. `rotmat_to_euler_np(R, "XYZ")`: the middle angle in [-pi/2, pi/2], the others in (-pi, pi];
+  scipy first projects a non-orthonormal matrix to the nearest rotation, and at gimbal lock sets
+  the third angle to 0 (with a warning).
+- The exp-map benchmarks (SRNN's RotMat2Euler, used by Martinez et al., LTD, HisRep, siMLPe and
+  PGBIG): ``euler_srnn`` = (E1, E2, E3), the extrinsic "xyz" decomposition of the *transposed*
+  matrix, R^T = R_z(E3) R_y(E2) R_x(E1), i.e. E2 = -asin(R[0, 2]), E1 = atan2(R[1, 2], R[2, 2]),
+  E3 = atan2(R[0, 1], R[0, 0]), with the benchmark's own answer where R[0, 2] is exactly +-1;
+  defined once in `rotmat_to_euler_srnn` (`aa_to_euler_srnn_np` is its numpy entry point).
+
+The torch functions work in float32 and float64 and keep gradients finite at the zero rotation:
 the sin(t)/t-type factors switch to their Taylor series below a small angle, and square roots
 are only taken of quantities kept away from zero in the branch whose value is used.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
+from scipy.spatial.transform import Rotation, Slerp
 
 __all__ = [
     "aa_to_rotmat", "rotmat_to_aa", "aa_to_quat", "quat_to_aa", "quat_to_rotmat", "rotmat_to_quat",
     "rotmat_to_sixd", "sixd_to_rotmat", "aa_to_sixd", "sixd_to_aa", "euler_to_rotmat",
     "rotmat_to_euler", "rotmat_to_euler_srnn", "geodesic_angle", "relative_rotation", "relative_rotation_log", "skew",
+    # numpy / scipy, for readers, writers, resampling and metrics
+    "euler_to_quat_np", "quat_to_aa_np", "quat_multiply_np", "rotmat_to_aa_np", "aa_to_euler_np",
+    "rotmat_to_euler_np", "aa_to_euler_srnn_np", "slerp_aa_np",
 ]
 
 # Below this squared angle (rad^2) the Taylor series are exact to machine precision in float64
@@ -285,3 +314,173 @@ def geodesic_angle(rotmat_a: torch.Tensor, rotmat_b: torch.Tensor) -> torch.Tens
     tiny = torch.finfo(d.dtype).tiny
     norm_v = torch.sqrt(v2.clamp(min=tiny))
     return torch.atan2(norm_v, trace - 1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# numpy / scipy: float64 arrays, not differentiable (see the module's top for the conventions)
+
+
+def _check_last_np(x: np.ndarray, shape: tuple[int, ...], name: str) -> None:
+    if x.ndim < len(shape) or tuple(x.shape[x.ndim - len(shape):]) != shape:
+        raise ValueError(f"{name}: expected shape (..., {', '.join(map(str, shape))}), got {x.shape}")
+
+
+def _parse_sequence(order: str) -> tuple[list[int], bool]:
+    """A sequence of elementary rotations of any length, repeats allowed: 'ZYX' -> ([2, 1, 0], True),
+    'zxz' -> ([2, 0, 2], False). Upper case is intrinsic, lower case extrinsic, as for `_parse_order`."""
+    if not order or not (order.isupper() or order.islower()) or any(c not in _AXIS for c in order.lower()):
+        raise ValueError(f"Euler order must be letters of x/y/z, all upper case (intrinsic) or all "
+                         f"lower case (extrinsic), got {order!r}")
+    return [_AXIS[c] for c in order.lower()], order.isupper()
+
+
+def euler_to_quat_np(euler: np.ndarray, order: str) -> np.ndarray:
+    """Elementary rotations composed in `order`: (..., n) radians -> (..., 4) unit quaternions
+    (x, y, z, w), w of either sign.
+
+    `order` has n letters (any n >= 1, repeated axes allowed, as BVH channel lists are): upper case
+    is intrinsic, R = R_1 @ R_2 @ ... @ R_n; lower case is extrinsic (fixed axes, as ASF/AMC),
+    R = R_n @ ... @ R_1. For three different axes this is scipy's ``Rotation.from_euler(order,
+    euler)``. Composed as quaternion products in numpy: scipy 1.17 spends ~80 ms in from_euler on
+    one CMU file (85k rotations), this a few ms, and from_euler refuses one- and two-axis
+    sequences and repeats other than the proper Euler ones.
+    """
+    euler = np.asarray(euler, dtype=np.float64)
+    axes, intrinsic = _parse_sequence(order)
+    if euler.ndim < 1 or euler.shape[-1] != len(axes):
+        raise ValueError(f"euler_to_quat_np: order {order!r} needs (..., {len(axes)}) angles, "
+                         f"got {euler.shape}")
+    if not intrinsic:
+        # extrinsic a1 a2 a3 is R_3 R_2 R_1: the intrinsic composition of the reversed sequence
+        euler, axes = euler[..., ::-1], axes[::-1]
+    half = 0.5 * euler
+    sin, cos = np.sin(half), np.cos(half)  # (..., n)
+    zero = np.zeros(euler.shape[:-1])
+    quat = [zero, zero, zero, cos[..., 0]]  # components x, y, z, w of the first elementary rotation
+    quat[axes[0]] = sin[..., 0]
+    for i in range(1, len(axes)):
+        # q <- q * e with e = (s on axis a, w): the elementary quaternion of the next rotation.
+        a = axes[i]
+        b, c = (a + 1) % 3, (a + 2) % 3  # cyclic successors: e_a x e_b = e_c
+        s, w = sin[..., i], cos[..., i]
+        q_a, q_b, q_c, q_w = quat[a], quat[b], quat[c], quat[3]
+        # (v, q_w) * (s e_a, w) = (q_w s e_a + w v + s v x e_a, q_w w - s v_a), v x e_a = q_c e_b - q_b e_c
+        quat[a] = q_w * s + w * q_a
+        quat[b] = w * q_b + s * q_c
+        quat[c] = w * q_c - s * q_b
+        quat[3] = q_w * w - s * q_a
+    return np.stack(quat, axis=-1)
+
+
+# Below this |v| = sin(angle / 2), angle / sin(angle / 2) is 2 / w to float64 precision (the next
+# Taylor term is (1/3) |v|^2 ~ 1e-17).
+_SMALL_HALF_SINE = 1e-8
+
+
+def quat_to_aa_np(quat: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions (x, y, z, w), any norm > 0 -> (..., 3) axis-angle, angle in [0, pi].
+
+    The numpy twin of `quat_to_aa`: q and -q are one rotation, and w >= 0 picks the angle in
+    [0, pi]; the angle comes from atan2, accurate at every angle.
+    """
+    quat = np.asarray(quat, dtype=np.float64)
+    _check_last_np(quat, (4,), "quat_to_aa_np")
+    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat = np.where(quat[..., 3:] < 0, -quat, quat)
+    vector, w = quat[..., :3], quat[..., 3:]
+    half_sine = np.linalg.norm(vector, axis=-1, keepdims=True)  # sin(angle / 2)
+    small = half_sine < _SMALL_HALF_SINE  # there w ~ 1; elsewhere w may be 0 (angle pi)
+    factor = np.where(small, 2.0 / np.where(small, w, 1.0),
+                      2.0 * np.arctan2(half_sine, w) / np.where(small, 1.0, half_sine))
+    return vector * factor
+
+
+def quat_multiply_np(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product p * q of (x, y, z, w) quaternions, broadcast: (..., 4), (..., 4) -> (..., 4).
+    As matrices it is P @ Q."""
+    p, q = np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
+    _check_last_np(p, (4,), "quat_multiply_np")
+    _check_last_np(q, (4,), "quat_multiply_np")
+    pv, pw = p[..., :3], p[..., 3:]
+    qv, qw = q[..., :3], q[..., 3:]
+    vector = pw * qv + qw * pv + np.cross(pv, qv)
+    scalar = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
+    return np.concatenate([vector, scalar], axis=-1)
+
+
+def _scipy_flat(x: np.ndarray, tail: tuple[int, ...], name: str) -> tuple[np.ndarray, tuple[int, ...]]:
+    """(..., *tail) -> (M, *tail) for scipy (whose Rotation takes one batch axis) and the batch shape."""
+    x = np.asarray(x, dtype=np.float64)
+    _check_last_np(x, tail, name)
+    batch = x.shape[:x.ndim - len(tail)]
+    return x.reshape((-1,) + tail), batch
+
+
+def rotmat_to_aa_np(rotmat: np.ndarray) -> np.ndarray:
+    """scipy's ``Rotation.from_matrix(R).as_rotvec()``: (..., 3, 3) -> (..., 3), angle in [0, pi].
+
+    scipy first projects a non-orthonormal matrix to the nearest rotation; a matrix with
+    determinant <= 0 makes it raise ValueError.
+    """
+    flat, batch = _scipy_flat(rotmat, (3, 3), "rotmat_to_aa_np")
+    if flat.shape[0] == 0:
+        return np.zeros(batch + (3,))
+    return Rotation.from_matrix(flat).as_rotvec().reshape(batch + (3,))
+
+
+def aa_to_euler_np(aa: np.ndarray, order: str) -> np.ndarray:
+    """scipy's ``Rotation.from_rotvec(aa).as_euler(order)``: (..., 3) -> (..., 3) radians.
+
+    At gimbal lock scipy warns (UserWarning) and sets the third angle to 0; the angles still
+    compose to the same rotation.
+    """
+    flat, batch = _scipy_flat(aa, (3,), "aa_to_euler_np")
+    if flat.shape[0] == 0:
+        return np.zeros(batch + (3,))
+    return Rotation.from_rotvec(flat).as_euler(order).reshape(batch + (3,))
+
+
+def rotmat_to_euler_np(rotmat: np.ndarray, order: str) -> np.ndarray:
+    """scipy's ``Rotation.from_matrix(R).as_euler(order)``: (..., 3, 3) -> (..., 3) radians.
+
+    fairmotion's Euler metric is this with order "XYZ". Unlike the torch `rotmat_to_euler`, a
+    non-orthonormal matrix is first projected to the nearest rotation, and gimbal lock is resolved
+    as scipy does it (third angle 0, with a UserWarning); a determinant <= 0 or NaN / inf entries
+    make scipy raise.
+    """
+    flat, batch = _scipy_flat(rotmat, (3, 3), "rotmat_to_euler_np")
+    if flat.shape[0] == 0:
+        return np.zeros(batch + (3,))
+    return Rotation.from_matrix(flat).as_euler(order).reshape(batch + (3,))
+
+
+def aa_to_euler_srnn_np(aa: np.ndarray) -> np.ndarray:
+    """The benchmarks' Euler angles of axis-angle rotations: (..., 3) -> (..., 3) radians (E1, E2, E3).
+
+    ``rotmat_to_euler_srnn(aa_to_rotmat(aa))`` computed in float64 torch, so that numpy callers
+    (the protocol metrics) and torch callers get one convention from one definition.
+    """
+    aa = np.asarray(aa, dtype=np.float64)
+    _check_last_np(aa, (3,), "aa_to_euler_srnn_np")
+    with torch.no_grad():
+        return rotmat_to_euler_srnn(aa_to_rotmat(torch.from_numpy(aa))).numpy()
+
+
+def slerp_aa_np(times: np.ndarray, aa: np.ndarray, new_times: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of rotations sampled over time, with scipy's `Slerp`.
+
+    times (T,) increasing, aa (T, ..., 3) the rotations at those times, new_times (T',) within
+    [times[0], times[-1]] -> (T', ..., 3) axis-angle. Each trailing index (e.g. each joint) is
+    interpolated on its own, along the shorter arc between consecutive samples.
+    """
+    aa = np.asarray(aa, dtype=np.float64)
+    _check_last_np(aa, (3,), "slerp_aa_np")
+    times, new_times = np.asarray(times), np.asarray(new_times)
+    if times.ndim != 1 or aa.ndim < 2 or aa.shape[0] != times.shape[0]:
+        raise ValueError(f"slerp_aa_np: expected times (T,) and aa (T, ..., 3), got {times.shape} "
+                         f"and {aa.shape}")
+    series = aa.reshape(aa.shape[0], -1, 3)  # (T, K, 3)
+    out = np.empty((new_times.shape[0], series.shape[1], 3))
+    for k in range(series.shape[1]):
+        out[:, k] = Slerp(times, Rotation.from_rotvec(series[:, k]))(new_times).as_rotvec()
+    return out.reshape(new_times.shape[:1] + aa.shape[1:])

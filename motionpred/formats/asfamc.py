@@ -11,8 +11,10 @@ Conventions (the Acclaim spec as CMU's VICON files use it)
 - A bone's ``axis ax ay az ORDER`` defines its axis rotation C: rotations by ax, ay, az about the
   fixed x, y, z axes, applied in the sequence ORDER names. For ``XYZ``: ``C = Rz(az) @ Ry(ay) @
   Rx(ax)`` (scipy ``Rotation.from_euler("xyz", [ax, ay, az])``; column vectors); for ``ZYX``:
-  ``C = Rx(ax) @ Ry(ay) @ Rz(az)``. (The three numbers are taken as the x, y, z angles whatever
-  ORDER says; CMU's files only use ``XYZ``, where every reading agrees.)
+  ``C = Rx(ax) @ Ry(ay) @ Rz(az)``: the extrinsic (lower-case) Euler orders of
+  `motionpred.rotations`, which does every conversion of this module. (The three numbers are
+  taken as the x, y, z angles whatever ORDER says; CMU's files only use ``XYZ``, where every
+  reading agrees.)
 - The AMC values of a bone are its ``dof`` channels in the order the ``dof`` line lists them. Its
   motion rotation M composes the rx/ry/rz values (0 for the missing ones) the same way as C, in
   the bone's axis ORDER: for ``XYZ``, ``M = Rz(rz) @ Ry(ry) @ Rx(rx)``. (Another reading composes
@@ -48,8 +50,9 @@ import numpy as np
 
 from motionpred.errors import MotionFileError
 from motionpred.formats._common import cut, file_errors, listed, shown, whole_number
-from motionpred.formats.bvh import MAX_ROTATION_DEGREES, intrinsic_euler_to_quat, quat_to_aa
+from motionpred.formats.bvh import MAX_ROTATION_DEGREES
 from motionpred.motion import MAX_ROTATION, Motion, fps_problem
+from motionpred.rotations import euler_to_quat_np, quat_multiply_np, quat_to_aa_np
 from motionpred.skeleton import MAX_LENGTH, Skeleton
 
 CMU_FPS = 120.0  # every CMU AMC file; AMC itself does not record a frame rate
@@ -110,7 +113,7 @@ def read(path: str | os.PathLike, asf: str | os.PathLike | None = None,
         skeleton = skel.skeleton()
     values, in_degrees = _parse_amc(path, skel)  # (T, D)
     local = _local_quats(values, in_degrees, skel)  # (T, J, 4)
-    aa = quat_to_aa(local)  # (T, J, 3)
+    aa = quat_to_aa_np(local)  # (T, J, 3)
 
     translation = None
     root_dofs = skel.dofs[0]
@@ -375,26 +378,15 @@ def _fixed_axes_quats(angles: np.ndarray, orders: list[str]) -> np.ndarray:
     """Rotations about the fixed axes: angles (J, T, 3) radians about x, y, z, applied in each
     joint's `orders[j]` sequence (lower case), -> quaternions (J, T, 4) as (x, y, z, w).
 
-    Rotating about fixed axes a1, then a2, then a3 is R = R_a3 @ R_a2 @ R_a1: the intrinsic
-    composition of the reversed sequence. Joints sharing an order are converted together.
+    Rotating about fixed axes a1, then a2, then a3 is R = R_a3 @ R_a2 @ R_a1, the extrinsic Euler
+    order "a1a2a3". Joints sharing an order are converted together.
     """
     out = np.empty(angles.shape[:2] + (4,))
     for order in dict.fromkeys(orders):
         joints = [j for j, o in enumerate(orders) if o == order]
-        reverse = order[::-1]
-        in_sequence = angles[joints][..., [_AXIS_LETTERS.index(a) for a in reverse]]  # (k, T, 3)
-        out[joints] = intrinsic_euler_to_quat(in_sequence, reverse.upper())
+        in_sequence = angles[joints][..., [_AXIS_LETTERS.index(a) for a in order]]  # (k, T, 3)
+        out[joints] = euler_to_quat_np(in_sequence, order)
     return out
-
-
-def _quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product p * q of (x, y, z, w) quaternions, broadcast: (..., 4), (..., 4) -> (..., 4).
-    As matrices it is P @ Q."""
-    pv, pw = p[..., :3], p[..., 3:]
-    qv, qw = q[..., :3], q[..., 3:]
-    vector = pw * qv + qw * pv + np.cross(pv, qv)
-    scalar = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    return np.concatenate([vector, scalar], axis=-1)
 
 
 def _parse_amc(path: Path, skel: AsfSkeleton) -> tuple[np.ndarray, bool]:
@@ -535,5 +527,5 @@ def _local_quats(values: np.ndarray, in_degrees: bool, skel: AsfSkeleton) -> np.
     motion = _fixed_axes_quats(angles, skel.rotation_orders)  # (J, T, 4)
     c = skel.axis_quats[:, None]  # (J, 1, 4)
     c_inverse = c * np.array([-1.0, -1.0, -1.0, 1.0])  # the conjugate inverts a unit quaternion
-    local = _quat_multiply(_quat_multiply(c, motion), c_inverse)  # (J, T, 4)
+    local = quat_multiply_np(quat_multiply_np(c, motion), c_inverse)  # (J, T, 4)
     return np.ascontiguousarray(np.swapaxes(local, 0, 1))  # (T, J, 4)

@@ -3,7 +3,8 @@
 Conventions
 - Rotation channels are Euler angles in degrees, intrinsic, composed in the order the joint's own
   CHANNELS line lists them: ``Zrotation Yrotation Xrotation`` with values (a, b, c) is
-  ``R = Rz(a) @ Ry(b) @ Rx(c)``, i.e. scipy ``Rotation.from_euler("ZYX", [a, b, c], degrees=True)``.
+  ``R = Rz(a) @ Ry(b) @ Rx(c)``, i.e. scipy ``Rotation.from_euler("ZYX", [a, b, c], degrees=True)``
+  (the BVH convention of `motionpred.rotations`, which does every conversion of this module).
   Any order, any subset (one, two or three axes) and even repeated axes are accepted per joint.
 - Column vectors, as in `motionpred.skeleton`: a joint's global rotation is its parent's global
   rotation times its local rotation, and its position is the parent's position plus the parent's
@@ -24,10 +25,11 @@ Conventions
 - The skeleton has ``units=None`` (BVH does not say), ``up_axis="y"``, ``row_vector=False``.
 
 Reading is vectorised: the MOTION block goes through ``np.loadtxt`` in one call, and the Euler
-angles of all frames and joints are composed as quaternions and taken to axis-angle in numpy, one
-pass per distinct channel order; the slow, line-by-line scan runs only to explain an error. Tests
-check the result against scipy's ``from_euler``. (Single-threaded numpy on purpose: torch's
-thread pool made the same conversion 5-10x slower whenever other processes held the CPUs.)
+angles of all frames and joints are composed as quaternions and taken to axis-angle in numpy
+(`rotations.euler_to_quat_np`, `rotations.quat_to_aa_np`), one pass per distinct channel order;
+the slow, line-by-line scan runs only to explain an error. Tests check the result against scipy's
+``from_euler``. (Single-threaded numpy on purpose: torch's thread pool made the same conversion
+5-10x slower whenever other processes held the CPUs.)
 """
 
 from __future__ import annotations
@@ -43,12 +45,12 @@ from typing import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation
 
 from motionpred._io import atomic_path
 from motionpred.errors import MotionFileError, MotionpredError
 from motionpred.formats._common import cut, file_errors, listed, shown, whole_number
 from motionpred.motion import MAX_FPS, MAX_ROTATION, MIN_FPS, Motion
+from motionpred.rotations import aa_to_euler_np, euler_to_quat_np, quat_to_aa_np
 from motionpred.skeleton import MAX_LENGTH, Skeleton
 
 # 1/Frame Time within this relative distance of an integer is taken to be that integer.
@@ -214,7 +216,7 @@ def write(motion: Motion, path: str | os.PathLike,
         # Gimbal lock (|Y| = 90 deg) makes the ZYX split non-unique; scipy still returns angles that
         # compose to the same matrix, which is all a BVH needs, so its warning is noise here.
         warnings.simplefilter("ignore", UserWarning)
-        euler = Rotation.from_rotvec(aa.reshape(-1, 3)).as_euler(_WRITE_EULER_ORDER, degrees=True)
+        euler = np.rad2deg(aa_to_euler_np(aa.reshape(-1, 3), _WRITE_EULER_ORDER))  # (T*J, 3)
     num_frames = motion.num_frames
     translation = (np.zeros((num_frames, 3)) if motion.root_translation is None
                    else motion.root_translation)
@@ -531,56 +533,18 @@ def _channels_to_motion(path: Path, values: np.ndarray,
     rotations = np.zeros((num_frames, num_joints, 3))  # joints without rotation channels: identity
     for order, (joints, columns) in groups.items():
         angles = values[:, np.array(columns)]  # (T, k, n), n = len(order)
-        quat = intrinsic_euler_to_quat(np.deg2rad(angles.reshape(-1, len(order))), order)  # (T*k, 4)
-        rotations[:, joints] = quat_to_aa(quat).reshape(num_frames, len(joints), 3)
+        # canonical channel names: `order` is upper case, i.e. intrinsic, as BVH composes them
+        quat = euler_to_quat_np(np.deg2rad(angles.reshape(-1, len(order))), order)  # (T*k, 4)
+        rotations[:, joints] = quat_to_aa_np(quat).reshape(num_frames, len(joints), 3)
     return rotations, translation
 
 
+# The names this module defined before `motionpred.rotations` held the conversions, kept for the
+# code written against them; new code calls `rotations.euler_to_quat_np` / `rotations.quat_to_aa_np`.
+quat_to_aa = quat_to_aa_np
+
+
 def intrinsic_euler_to_quat(angles: np.ndarray, order: str) -> np.ndarray:
-    """Rotations about the moving axes named by `order` (e.g. "ZYX", any length, repeats allowed),
-    composed in that order: angles (..., n) radians -> unit quaternions (..., 4) as (x, y, z, w).
-
-    R = R_1 @ R_2 @ ... @ R_n, which for three different axes is scipy's
-    ``Rotation.from_euler(order.upper(), angles)``. Composed as quaternion products in numpy: scipy
-    1.17 spends ~80 ms in from_euler on one CMU file (85k rotations), this a few ms, and it also
-    takes the one- and two-channel joints and repeated axes that from_euler refuses. The ASF/AMC
-    reader uses it too.
-    """
-    half = 0.5 * angles
-    sin, cos = np.sin(half), np.cos(half)  # (..., n)
-    zero = np.zeros(angles.shape[:-1])
-    quat = [zero, zero, zero, cos[..., 0]]  # components x, y, z, w of the first elementary rotation
-    quat["XYZ".index(order[0].upper())] = sin[..., 0]
-    for i in range(1, len(order)):
-        # q <- q * e with e = (s on axis a, w): the elementary quaternion of the next channel.
-        a = "XYZ".index(order[i].upper())
-        b, c = (a + 1) % 3, (a + 2) % 3  # cyclic successors: e_a x e_b = e_c
-        s, w = sin[..., i], cos[..., i]
-        q_a, q_b, q_c, q_w = quat[a], quat[b], quat[c], quat[3]
-        # (v, q_w) * (s e_a, w) = (q_w s e_a + w v + s v x e_a, q_w w - s v_a), v x e_a = q_c e_b - q_b e_c
-        quat[a] = q_w * s + w * q_a
-        quat[b] = w * q_b + s * q_c
-        quat[c] = w * q_c - s * q_b
-        quat[3] = q_w * w - s * q_a
-    return np.stack(quat, axis=-1)
-
-
-# Below this |v| = sin(angle / 2), angle / sin(angle / 2) is 2 / w to float64 precision (the next
-# Taylor term is (1/3) |v|^2 ~ 1e-17).
-_SMALL_HALF_SINE = 1e-8
-
-
-def quat_to_aa(quat: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) as (x, y, z, w) -> axis-angle (..., 3) radians, angle in [0, pi].
-
-    The numpy twin of `motionpred.rotations.quat_to_aa` for readers: q and -q are one rotation, and
-    w >= 0 picks the angle in [0, pi]; the angle comes from atan2, accurate at every angle.
-    """
-    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    quat = np.where(quat[..., 3:] < 0, -quat, quat)
-    vector, w = quat[..., :3], quat[..., 3:]
-    half_sine = np.linalg.norm(vector, axis=-1, keepdims=True)  # sin(angle / 2)
-    small = half_sine < _SMALL_HALF_SINE  # there w ~ 1; elsewhere w may be 0 (angle pi)
-    factor = np.where(small, 2.0 / np.where(small, w, 1.0),
-                      2.0 * np.arctan2(half_sine, w) / np.where(small, 1.0, half_sine))
-    return vector * factor
+    """`rotations.euler_to_quat_np` with `order` read as intrinsic whatever its case:
+    angles (..., n) radians -> (..., 4) quaternions (x, y, z, w)."""
+    return euler_to_quat_np(angles, order.upper())

@@ -25,12 +25,12 @@ from pathlib import Path
 from typing import Any, BinaryIO, Callable
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from motionpred.errors import MotionFileError
 from motionpred.formats import skeletons
 from motionpred.formats._common import cut, file_errors, listed, shown
 from motionpred.motion import Motion, fps_problem
+from motionpred.rotations import rotmat_to_aa_np
 
 DIP_FPS = 60.0
 ROTMAT_VALUES = 9  # a row-major 3x3 matrix per joint
@@ -301,8 +301,7 @@ def read(path: str | os.PathLike, fps: float | None = None) -> Motion:
     if fps is not None and fps_problem(fps) is not None:
         raise MotionFileError(path, f"the fps asked for: {fps_problem(fps)}")
     rotations = np.zeros((num_frames, len(skeletons.SMPL_NAMES), 3))  # identity = zero axis-angle
-    major = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_rotvec()  # (N * 15, 3)
-    rotations[:, list(skeletons.SMPL_MAJOR_JOINTS)] = major.reshape(num_frames, num_major, 3)
+    rotations[:, list(skeletons.SMPL_MAJOR_JOINTS)] = rotmat_to_aa_np(matrices)  # (N, 15, 3)
     with file_errors(path):
         return Motion(rotations=rotations, fps=DIP_FPS if fps is None else float(fps),
                       skeleton=skeletons.smpl_skeleton(up_axis="y"), root_translation=None,
