@@ -39,26 +39,55 @@ def cmd_download(args: argparse.Namespace) -> int:
     return 0
 
 
+# prepare's flags that fill PrepareConfig fields of the same name (their defaults are the config's)
+PREPARE_FIELDS = ("fps", "src_len", "tgt_len", "max_jump", "format", "split", "split_lists", "val_fraction",
+                  "test_fraction", "eval_windowing", "eval_window", "eval_stride")
+# what a named protocol leaves to the user
+PROTOCOL_PREPARE_FIELDS = ("src_len", "tgt_len")
+
+
 def _prepare_config(args: argparse.Namespace):
     from motionpred.dataset import PrepareConfig
 
-    return PrepareConfig(fps=args.fps, src_len=args.src_len, tgt_len=args.tgt_len, max_jump=args.max_jump,
-                         format=args.format, split=args.split, split_lists=args.split_lists,
-                         val_fraction=args.val_fraction, test_fraction=args.test_fraction,
-                         eval_windowing=args.eval_windowing, eval_window=args.eval_window,
-                         eval_stride=args.eval_stride, strict=args.strict)
+    given = {name: getattr(args, name) for name in PREPARE_FIELDS if getattr(args, name) is not None}
+    return PrepareConfig(**given, strict=args.strict)
 
 
 def cmd_prepare(args: argparse.Namespace) -> int:
-    from motionpred.dataset import prepare
+    from motionpred.dataset import prepare, prepare_protocol
 
-    summary = prepare(args.sources, args.out, _prepare_config(args), progress=not args.quiet,
-                      overwrite=args.overwrite)
-    _print_summary(summary.rows)
-    print(f"\ntraining windows dropped by the {args.max_jump} rad jump filter: {summary.dropped_windows}")
+    if args.protocol:
+        fixed = [f"--{name.replace('_', '-')}" for name in PREPARE_FIELDS
+                 if name not in PROTOCOL_PREPARE_FIELDS and getattr(args, name) is not None]
+        if fixed:
+            raise MotionpredError(f"{', '.join(fixed)}: the {args.protocol} protocol fixes "
+                                  f"{'it' if len(fixed) == 1 else 'them'}; only --src-len and --tgt-len may be given "
+                                  "with --protocol")
+        summary = prepare_protocol(args.sources, args.out, args.protocol, args.src_len, args.tgt_len,
+                                   strict=args.strict, progress=not args.quiet, overwrite=args.overwrite)
+        _print_summary(summary.rows)
+        _print_protocol_folder(summary.out)
+    else:
+        cfg = _prepare_config(args)
+        summary = prepare(args.sources, args.out, cfg, progress=not args.quiet, overwrite=args.overwrite)
+        _print_summary(summary.rows)
+        print(f"\ntraining windows dropped by the {cfg.max_jump:g} rad jump filter: {summary.dropped_windows}")
     _print_skipped(summary.skipped)
     print(f"prepared: {summary.out}")
     return 0
+
+
+def _print_protocol_folder(out) -> None:
+    """What a protocol folder holds beyond the split table: test windows per rule, what is missing."""
+    from motionpred.dataset import PreparedData
+
+    meta = PreparedData(out).protocol
+    rules = ", ".join(f"{rule} {len(w)}" for rule, w in meta["windows"].items())
+    print(f"\n{meta['name']}: {meta['src_len']} -> {meta['tgt_len']} frames; test windows per rule: {rules}")
+    print(f"validation: {meta['validation']}")
+    for split, actions in meta.get("missing", {}).items():
+        if actions:
+            print(f"missing: no {split} file of {', '.join(actions)}")
 
 
 def _print_summary(rows: list[dict]) -> None:
@@ -187,17 +216,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     best = result.best_mae
     print(f"run: {result.run}   epochs: {result.epochs}   stopped: {result.stopped}   "
           f"last epoch: {result.windows_per_s:.0f} windows/s")
+    title = f"best validation {result.metric}:"
     if best:
-        print("best validation MAE: " + "  ".join(f"@{h}: {v:.4f}" for h, v in best.items()))
+        print(f"{title} " + "  ".join(f"@{h}: {v:.4f}" for h, v in best.items()))
     if best and result.baseline_mae:
-        print("zero-velocity:       " + "  ".join(f"@{h}: {v:.4f}" for h, v in result.baseline_mae.items()))
-        last = max(best, key=int)
-        if best[last] >= result.baseline_mae[last]:
+        print(f"{'zero-velocity:':<{len(title)}} " + "  ".join(f"@{h}: {v:.4f}" for h, v in result.baseline_mae.items()))
+        key = result.score_key or max(best, key=int)
+        if best[key] >= result.baseline_mae[key]:
             logging.getLogger("motionpred.train").warning(
-                "the model is no better than repeating the last observed frame (validation MAE@%s %.4f against "
+                "the model is no better than repeating the last observed frame (validation %s@%s %.4f against "
                 "zero-velocity's %.4f); try more epochs or a lower --lr, and for st_attention "
-                "--set model.residual=true (offsets from the last observed frame)", last, best[last],
-                result.baseline_mae[last])
+                "--set model.residual=true (offsets from the last observed frame)", result.metric, key, best[key],
+                result.baseline_mae[key])
     return 1 if result.stopped == "nan" else 0
 
 
@@ -268,6 +298,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from motionpred.evaluate import evaluate, parse_horizons, parse_joints
 
     data = PreparedData(args.data)
+    if args.protocol:
+        return _evaluate_protocol(args, data)
+    args.split = args.split or "test"
+    if data.protocol:
+        logging.getLogger("motionpred").info("%s is a %s folder: `evaluate --protocol %s` reports the benchmark's tables", data.root,
+                 data.protocol["name"], data.protocol["name"])
     joints = parse_joints(args.joints, data.skeleton) if args.joints else "default"
     horizons = parse_horizons(args.horizons, data.tgt_len) if args.horizons else None
     reports = []
@@ -284,6 +320,81 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_text(args.json, json.dumps(reports[0] if len(reports) == 1 else reports, indent=1) + "\n")
     return 0
+
+
+def _evaluate_protocol(args: argparse.Namespace, data) -> int:
+    import json
+
+    from motionpred import protocols
+    from motionpred._io import atomic_write_text
+    from motionpred.evaluate import evaluate_protocol
+
+    protocol = protocols.get(args.protocol)
+    found = (data.protocol or {}).get("name")
+    if found != protocol.name:
+        raise MotionpredError(f"--data {data.root}: " + (f"prepared for the {found} protocol, not {protocol.name}"
+                              if found else "not a protocol folder") + f"; prepare it with `motionpred prepare "
+                              f"SRC --protocol {protocol.name} --out DIR`")
+    fixed = [flag for flag, value in (("--split", args.split), ("--horizons", args.horizons),
+                                      ("--joints", args.joints)) if value]
+    if fixed:
+        raise MotionpredError(f"{', '.join(fixed)}: the {protocol.name} protocol fixes the test windows, horizons "
+                              "and joints; drop them with --protocol")
+    if not args.runs and args.model != "zero_velocity":
+        raise MotionpredError("evaluate --protocol needs RUN folders (or --model zero_velocity)")
+    reports = []
+    for run in args.runs or [None]:
+        predictor = _load_predictor(run, args.model, data, args.device)
+        if run:
+            predictor.name = Path(run).name
+        reports.append(evaluate_protocol(predictor, data, progress=not args.quiet, baseline=run is not None))
+    print_protocol_report(reports)
+    if args.json:
+        atomic_write_text(args.json, json.dumps(reports[0] if len(reports) == 1 else reports, indent=1) + "\n")
+    return 0
+
+
+def print_protocol_report(reports: list[dict]) -> None:
+    """Every table of the protocol side by side (the mean row of each), then each table per action."""
+    first = reports[0]
+    labels = first["label_ms"]
+    print(f"protocol {first['protocol']}: {first['src_len']} -> {first['tgt_len']} frames; "
+          f"{first['aggregation']}; {first['time_labels']}")
+    rows = []
+    for report in reports:
+        for name, table in report["tables"].items():
+            base = {"table": name, "metric": f"{table['metric']} ({table['unit']})", "windows": table["windows"],
+                    "published by": table["used_by"] or "-"}
+            if "skipped" in table:
+                rows.append({**base, "model": report["model"], **{f"{lab} ms": "-" for lab in labels}})
+                continue
+            rows.append({**base, "model": report["model"], **{f"{lab} ms": _fmt_err(table["mean"][lab], table)
+                                                               for lab in labels}})
+            if "zero_velocity" in table and report is reports[-1]:
+                rows.append({**base, "model": "zero_velocity",
+                             **{f"{lab} ms": _fmt_err(table["zero_velocity"]["mean"][lab], table) for lab in labels}})
+    columns = ["table", "metric", "windows", "model", *[f"{lab} ms" for lab in labels], "published by"]
+    print(format_table(rows, columns))
+    for report in reports:
+        for name, table in report["tables"].items():
+            if "skipped" in table:
+                print(f"\n{name}: not scored ({table['skipped']})")
+                continue
+            print(f"\n{name} ({report['model']}, {table['metric']} in {table['unit']}, rule {table['window_rule']}):")
+            per = [{"action": a, "windows": v["windows"], **{f"{lab} ms": _fmt_err(v["values"][lab], table)
+                                                             for lab in labels}}
+                   for a, v in table["per_action"].items()]
+            per.append({"action": "mean", "windows": table["windows"],
+                        **{f"{lab} ms": _fmt_err(table["mean"][lab], table) for lab in labels}})
+            print(format_table(per, ["action", "windows", *[f"{lab} ms" for lab in labels]]))
+    missing = {split: actions for split, actions in first.get("missing", {}).items() if actions}
+    for split, actions in missing.items():
+        print(f"missing: no {split} file of {', '.join(actions)} " +
+              ("(not scored, not in the means above)" if split == "test" else "(scored, but not trained on)"))
+
+
+def _fmt_err(value: float, table: dict) -> str:
+    return f"{value:.3f}" if table["metric"] == "euler_l2" else f"{value:.2f}"
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
@@ -448,7 +559,9 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     from motionpred import __version__
+    from motionpred.dataset import EVAL_PRESETS, SPLIT_MODES, PrepareConfig
 
+    pc = PrepareConfig()  # prepare's defaults, shown in its help (the flags default to None: "not given")
     parser = _Parser(prog="motionpred", description="Human motion prediction with "
                                      "kinematic constrained losses.")
     parser.add_argument("--version", action="version", version=f"motionpred {__version__}")
@@ -466,19 +579,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("prepare", help="mocap files -> a prepared training folder")
     p.add_argument("sources", nargs="+", metavar="SRC", help="files or folders (walked)")
     p.add_argument("--out", required=True, help="the prepared folder to write")
+    p.add_argument("--protocol", help="a benchmark protocol (see `motionpred protocols`): it fixes the files, "
+                   "splits, frame rate, lengths and test windows; only --src-len/--tgt-len may be changed")
     p.add_argument("--format", help="force a reader (expmap, bvh, asfamc, amass, dip, npz)")
-    p.add_argument("--fps", type=float, default=60.0, help="target frame rate (default 60)")
-    p.add_argument("--src-len", type=int, default=120, help="observed frames (default 120)")
-    p.add_argument("--tgt-len", type=int, default=24, help="predicted frames (default 24)")
-    p.add_argument("--max-jump", type=float, default=4.0,
-                   help="drop training windows with an inter-frame axis-angle jump over this (rad)")
-    p.add_argument("--split", default="auto", choices=["auto", "layout", "hash", "lists"],
-                   help="auto: train/ test/ folders if present, else a hash of the file path")
+    p.add_argument("--fps", type=float, help=f"target frame rate (default {pc.fps:g})")
+    p.add_argument("--src-len", type=int, help=f"observed frames (default {pc.src_len}, or the protocol's)")
+    p.add_argument("--tgt-len", type=int, help=f"predicted frames (default {pc.tgt_len}, or the protocol's)")
+    p.add_argument("--max-jump", type=float, help="drop training windows with an inter-frame axis-angle jump "
+                   f"over this (rad, default {pc.max_jump:g})")
+    p.add_argument("--split", choices=SPLIT_MODES,
+                   help=f"auto: train/ test/ folders if present, else a hash of the file path (default {pc.split})")
     p.add_argument("--split-lists", help="folder with fairmotion's training/validation/test_fnames.txt")
-    p.add_argument("--val-fraction", type=float, default=0.1, help="for --split hash")
-    p.add_argument("--test-fraction", type=float, default=0.1, help="for --split hash")
-    p.add_argument("--eval-windowing", default="protocol", choices=["protocol", "fairmotion"],
-                   help="protocol: src+tgt frames every 30; fairmotion: 180 frames every 120")
+    p.add_argument("--val-fraction", type=float, help=f"for --split hash (default {pc.val_fraction:g})")
+    p.add_argument("--test-fraction", type=float, help=f"for --split hash (default {pc.test_fraction:g})")
+    p.add_argument("--eval-windowing", choices=list(EVAL_PRESETS),
+                   help="protocol: src+tgt frames every 30; fairmotion: 180 frames every 120 "
+                   f"(default {pc.eval_windowing})")
     p.add_argument("--eval-window", type=int, help="evaluation window length (overrides the preset)")
     p.add_argument("--eval-stride", type=int, help="evaluation window stride (overrides the preset)")
     p.add_argument("--strict", action="store_true", help="fail on the first unreadable file")
@@ -510,7 +626,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="*", metavar="RUN", help="run folders (best.pt) or checkpoint files")
     p.add_argument("--model", help="zero_velocity: the baseline, without a run")
     p.add_argument("--data", required=True, help="prepared folder")
-    p.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    p.add_argument("--protocol", help="report every table of this benchmark protocol (a folder made by "
+                   "`prepare --protocol`): angles and 3D, each window rule, per action, beside zero-velocity")
+    p.add_argument("--split", choices=["train", "validation", "test"], help="default: test")
     p.add_argument("--joints", help="joint names or indices to score, comma-separated, or 'all' "
                    "(default: fairmotion's 15 on SMPL data, all otherwise)")
     p.add_argument("--horizons", help="frames, comma-separated (default: the quarters of the prediction)")
@@ -643,7 +761,8 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--optimizer", choices=["adam", "adamw", "sgd", "noam"])
     p.add_argument("--seed", type=int)
     p.add_argument("--device", help="auto | cpu | cuda")
-    p.add_argument("--representation", choices=["aa", "rotmat", "quat", "6d"])
+    p.add_argument("--representation", choices=["aa", "rotmat", "quat", "6d", "xyz"],
+                   help="what the model sees (xyz: joint positions, on a folder made by prepare --protocol)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
     p.add_argument("--config", help="JSON or TOML config file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value, e.g. model.hidden=128")

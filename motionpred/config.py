@@ -25,6 +25,9 @@ from motionpred import kinematics, losses, models, representations
 from motionpred.errors import MotionpredError
 
 OPTIMIZERS = ("adam", "adamw", "sgd", "noam")
+# lr over training: "constant" (noam has its own warm-up schedule) or "cosine" from lr down to
+# min_lr over the run (its epochs, or its time budget when that ends it first; siMLPe's)
+SCHEDULES = ("constant", "cosine")
 # torch device types that training and prediction can run on ("auto" picks cuda when present)
 DEVICE_TYPES = ("cpu", "cuda", "mps")
 # numpy's default_rng takes any non-negative seed, torch.manual_seed at most 2**64 - 1
@@ -34,7 +37,7 @@ MAX_SEED = 2 ** 64 - 1
 @dataclass
 class DataConfig:
     path: str = ""  # the prepared folder
-    representation: str = "aa"  # aa | rotmat | quat | 6d: what the model sees
+    representation: str = "aa"  # aa | rotmat | quat | 6d | xyz (positions of a protocol folder): what the model sees
     train_stride: int = 1  # training windows start every this many frames
     train_fraction: float = 1.0  # random subsample of training windows (the paper used 0.75 for attention)
 
@@ -53,6 +56,8 @@ class OptimConfig:
     momentum: float = 0.9  # sgd only
     warmup: int = 4000  # noam: linear warm-up steps, then lr * sqrt(warmup / step)
     grad_clip: float = 1.0  # max gradient norm, applied before the step (0: off)
+    schedule: str = "constant"  # constant | cosine (lr -> min_lr over the run)
+    min_lr: float = 0.0  # cosine: the lr at the end of the run
 
 
 @dataclass
@@ -108,7 +113,7 @@ class Config:
             key = f"loss.{name}"
             for weight in losses.QUANTITIES:
                 check.number(f"{key}.{weight}", getattr(term, weight), at_least=0)
-            check.choice(f"{key}.kin", term.kin, kinematics.KINEMATICS)
+            check.choice(f"{key}.kin", term.kin, kinematics.KINDS)
             check.number(f"{key}.lo", term.lo, at_least=0, at_most=100)
             check.number(f"{key}.hi", term.hi, at_least=0, at_most=100)
             if term.hi < term.lo:
@@ -121,6 +126,10 @@ class Config:
         check.number("optim.momentum", o.momentum, at_least=0, below=1)
         check.integer("optim.warmup", o.warmup, at_least=1)
         check.number("optim.grad_clip", o.grad_clip, at_least=0)
+        check.choice("optim.schedule", o.schedule, SCHEDULES)
+        check.number("optim.min_lr", o.min_lr, at_least=0)
+        if o.schedule == "cosine" and o.name == "noam":
+            check.fail("optim.schedule", "constant with noam (noam has its own schedule)", o.schedule)
         check.integer("train.epochs", t.epochs, at_least=1)
         check.integer("train.batch_size", t.batch_size, at_least=1)
         if t.max_minutes is not None:
@@ -274,7 +283,7 @@ def _merge(obj: Any, d: dict, prefix: str) -> None:
             raise MotionpredError(f"unknown config key {where!r}; known under {prefix or 'root'}: "
                                   f"{', '.join(known)}")
         current = getattr(obj, key)
-        if key in ("outlier", "deviation") and isinstance(obj, losses.LossConfig):
+        if key in losses.TERMS and isinstance(obj, losses.LossConfig):
             if value is None:
                 setattr(obj, key, None)
                 continue

@@ -97,11 +97,18 @@ def default_joints(data: PreparedData) -> list[int] | None:
     return None
 
 
-def zero_velocity_predictor(data: PreparedData) -> Predictor:
-    """The baseline needs no training: it repeats the last observed frame."""
-    model = models.build("zero_velocity", data.num_joints, 3, data.src_len, data.tgt_len)
-    return Predictor(model=model, representation="aa", normalizer=representations.Normalizer(data.mean, data.std),
-                     num_joints=data.num_joints, src_len=data.src_len, tgt_len=data.tgt_len, fps=data.fps,
+def zero_velocity_predictor(data: PreparedData, representation: str = "aa") -> Predictor:
+    """The baseline needs no training: it repeats the last observed frame (of the rotations, or
+    of the protocol's joint positions for "xyz": the same prediction, seen as positions)."""
+    if representation == representations.POSITIONS:
+        joints = len(data.xyz_joints)
+        normalizer = representations.Normalizer(np.zeros(3 * joints), np.ones(3 * joints))
+    else:
+        representation, joints = "aa", data.num_joints
+        normalizer = representations.Normalizer(data.mean, data.std)
+    model = models.build("zero_velocity", joints, 3, data.src_len, data.tgt_len)
+    return Predictor(model=model, representation=representation, normalizer=normalizer,
+                     num_joints=joints, src_len=data.src_len, tgt_len=data.tgt_len, fps=data.fps,
                      skeleton=data.skeleton, name="zero_velocity")
 
 
@@ -174,6 +181,9 @@ def evaluate(predictor: Predictor, data: PreparedData, split: str = "test", hori
              joints: Sequence[int] | None | str = "default", batch_size: int = 256, progress: bool = False,
              per_action: bool = True, bf16: bool = False) -> dict:
     """The full report for one split: overall and per action."""
+    if predictor.representation == representations.POSITIONS:
+        raise MotionpredError(f"{predictor.name}: a position (xyz) model is scored on its protocol's tables: "
+                              "`motionpred evaluate --protocol NAME`")
     if joints == "default":
         joints = default_joints(data)
     elif joints is not None:
@@ -195,8 +205,165 @@ def evaluate(predictor: Predictor, data: PreparedData, split: str = "test", hori
     return report
 
 
+def validation_mpjpe(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int = 256,
+                     bf16: bool = False) -> dict[str, float]:
+    """A position model's per-frame error on a dataset of positions (mm, mean over its joints
+    and windows): at the default horizons, and "mean" over all predicted frames (used every
+    epoch; the protocol's filled, all-joint MPJPE is `evaluate_protocol`'s)."""
+    p = run_model(predictor, dset, batch_size, bf16=bf16)
+    per_frame = metrics.mpjpe_per_frame(p.pred, p.tgt).mean  # (T,)
+    out = {str(h): float(per_frame[h - 1]) for h in default_horizons(p.pred.shape[1])}
+    out["mean"] = float(per_frame.mean())
+    return out
+
+
 def validation_mae(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int = 256,
                    bf16: bool = False) -> dict[str, float]:
     """MAE at the default horizons on a dataset (used every epoch during training)."""
     p = run_model(predictor, dset, batch_size, bf16=bf16)
     return score(p, data, joints=default_joints(data), mae_only=True)["mae"]
+
+
+# ----------------------------------------------------------------------------------------------
+# the field's benchmark tables (a folder made by `prepare --protocol`)
+
+def _frames(data: PreparedData, windows: np.ndarray, offset: int, length: int) -> np.ndarray:
+    """(N, length) frame indices into the folder's arrays: `length` frames from `offset` of each window."""
+    starts = np.asarray([data.clips[c]["start"] for c in windows[:, 0]], dtype=np.int64) + windows[:, 1]
+    return starts[:, None] + offset + np.arange(length)
+
+
+class _TableScorer:
+    """Per-window errors of one window rule's windows for every table of that rule."""
+
+    def __init__(self, data: PreparedData, protocol, representation: str):
+        from motionpred.protocols import skeletons as protocol_skeletons
+
+        self.data, self.protocol, self.rep = data, protocol, representation
+        self.fill = protocol_skeletons.PROTOCOL_JOINTS[protocol.name]
+        self.positions_of = lambda aa: protocol_skeletons.protocol_positions(protocol.name, aa)
+        meta = data.protocol
+        self.angle_channels = meta.get("angle_channels")
+        # the training mean of every exp-map row channel (Martinez fills unpredicted ones with it)
+        self.mean_row = np.concatenate([np.zeros(3), data.mean.astype(np.float64)])
+
+    def _rows(self, aa: np.ndarray) -> np.ndarray:
+        """(N, T, J, 3) axis-angle -> (N, T, 3 + 3J) exp-map rows; translation zero (the metric zeroes it)."""
+        flat = aa.reshape(aa.shape[0], aa.shape[1], -1)
+        return np.concatenate([np.zeros(flat.shape[:2] + (3,)), flat], axis=-1)
+
+    def errors(self, table, pred: np.ndarray, gt_aa: np.ndarray, gt_pos: np.ndarray) -> np.ndarray | None:
+        """(N, T) per-window, per-frame errors of `table`; None when the model cannot be scored on it
+        (angles of a position model). pred: (N, T, J, 3) axis-angle or (N, T, P, 3) positions."""
+        if table.metric == "euler_l2":
+            if self.rep == representations.POSITIONS or self.angle_channels is None:
+                return None
+            gt_rows = self._rows(gt_aa)
+            base = gt_rows if table.fill == "ground_truth" else np.broadcast_to(self.mean_row, gt_rows.shape)
+            full = metrics.fill_from_ground_truth(self._rows(pred), base, self.angle_channels)
+            return metrics.euler_l2_error(full, gt_rows, channels=table.channels).per_window
+        if self.rep == representations.POSITIONS:
+            full = metrics.fill_from_ground_truth(pred, gt_pos, self.fill.used, axis=-2)
+        else:
+            with torch.no_grad():
+                pos = self.positions_of(torch.from_numpy(pred)).numpy()  # (N, T, J_fk, 3)
+            full = metrics.fill_from_ground_truth(pos, gt_pos, self.fill.used, axis=-2)
+        full = metrics.copy_joints(full, self.fill.duplicate_targets, self.fill.duplicate_sources)
+        return metrics.mpjpe_per_frame(full, gt_pos, self.fill.scored).per_window
+
+
+def _aggregate(per_window: np.ndarray, actions: np.ndarray, pooled: bool, frames: Sequence[int],
+               labels: Sequence[str]) -> dict:
+    """Per action and overall values at the reported frames: the mean over actions of the per-action
+    means (the tables'), or over all windows pooled (AMASS)."""
+    per_action = {}
+    for action in sorted(set(actions.tolist())):
+        curve = per_window[actions == action].mean(axis=0)
+        per_action[action] = {"windows": int((actions == action).sum()),
+                              "values": {lab: float(curve[k]) for k, lab in zip(frames, labels)}}
+    if pooled:
+        curve = per_window.mean(axis=0)
+    else:
+        curve = np.mean([per_window[actions == a].mean(axis=0) for a in per_action], axis=0)
+    return {"mean": {lab: float(curve[k]) for k, lab in zip(frames, labels)}, "per_action": per_action,
+            "curve": [float(v) for v in curve]}
+
+
+def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int = 256, progress: bool = False,
+                      baseline: bool = True, bf16: bool = False) -> dict:
+    """Every table of the folder's protocol (angles and 3D, each window rule) for one model, and
+    zero-velocity's on the same windows: the report `evaluate --protocol` prints and writes.
+
+    Errors are per frame at the horizons (not cumulative), per action and as the tables average
+    them; horizons are labelled as the tables label them (`label_ms`), with the time they really
+    span in these files (`real_ms`). Models may be angle models (scored on both metrics, 3D by the
+    protocol's FK) or position ("xyz") models (3D only)."""
+    from motionpred import protocols
+
+    if not data.protocol:
+        raise MotionpredError(f"{data.root}: not a protocol folder; prepare it with "
+                              "`motionpred prepare SRC --protocol NAME --out DIR`")
+    protocol = protocols.get(data.protocol["name"])
+    if predictor.src_len != data.src_len or predictor.tgt_len != data.tgt_len:
+        raise MotionpredError(f"the model maps {predictor.src_len} -> {predictor.tgt_len} frames; {data.root} "
+                              f"holds {protocol.name} windows of {data.src_len} -> {data.tgt_len} (prepare it "
+                              f"with --src-len {predictor.src_len} --tgt-len {predictor.tgt_len})")
+    frames = list(protocol.reachable_horizons(data.tgt_len))
+    labels = [f"{(k + 1) * protocol.label_ms_per_frame:g}" for k in frames]
+    real = protocol.horizon_real_ms(data.tgt_len)
+    models_to_score = [("model", predictor)]
+    if baseline:
+        models_to_score.append(("zero_velocity", zero_velocity_predictor(data, predictor.representation)))
+    scorer = _TableScorer(data, protocol, predictor.representation)
+    source = "positions" if predictor.representation == representations.POSITIONS else "rotations"
+    tables: dict[str, dict] = {}
+    for rule in dict.fromkeys(t.window_rule for t in protocol.tables):
+        windows = data.protocol_windows(rule)
+        rule_tables = [t for t in protocol.tables if t.window_rule == rule]
+        actions = np.asarray([data.clips[c]["action"] for c in windows[:, 0]])
+        errors = {(name, t.name): [] for name, _ in models_to_score for t in rule_tables}
+        dset = WindowDataset(data, "test", source=source, windows=windows)
+        for start in tqdm(range(0, len(windows), batch_size), desc=f"evaluate {rule}", unit="batch",
+                          disable=not progress, leave=False):
+            pos = np.arange(start, min(start + batch_size, len(windows)))
+            src, _ = dset.batch(pos)
+            tgt_frames = _frames(data, windows[pos], data.src_len, data.tgt_len)
+            gt_aa = np.asarray(data.rotations[tgt_frames], dtype=np.float64)  # (B, T, J, 3)
+            gt_pos = np.asarray(data.positions[tgt_frames], dtype=np.float64)  # (B, T, J_fk, 3)
+            for name, model in models_to_score:
+                s = src.reshape(src.shape[0], src.shape[1], model.num_joints, 3)
+                pred = model.predict(s, autocast_bf16=bf16 and name == "model").cpu().double().numpy()
+                for t in rule_tables:
+                    err = scorer.errors(t, pred, gt_aa, gt_pos)
+                    if err is not None:
+                        errors[(name, t.name)].append(err)
+        for t in rule_tables:
+            metric = next(m for m in protocol.metrics if m.name == t.metric)
+            entry = {"metric": t.metric, "unit": metric.unit, "window_rule": rule, "used_by": t.used_by,
+                     "channels": t.channels if t.metric == "euler_l2" else None,
+                     "fill": t.fill if t.metric == "euler_l2" else "protocol joints", "windows": int(len(windows))}
+            if not errors[("model", t.name)] or not len(windows):
+                entry["skipped"] = ("a position (xyz) model predicts no angles" if t.metric == "euler_l2" and len(windows)
+                                    else "no test window of this rule fits the files")
+                tables[t.name] = entry
+                continue
+            entry.update(_aggregate(np.concatenate(errors[("model", t.name)]), actions, protocol.pooled, frames, labels))
+            if baseline:
+                zero = _aggregate(np.concatenate(errors[("zero_velocity", t.name)]), actions, protocol.pooled,
+                                  frames, labels)
+                entry["zero_velocity"] = {"mean": zero["mean"], "per_action": zero["per_action"]}
+            tables[t.name] = entry
+    meta = data.protocol
+    return {
+        "protocol": protocol.name, "model": predictor.name, "representation": predictor.representation,
+        "src_len": data.src_len, "tgt_len": data.tgt_len, "fps": data.fps,
+        "horizon_frames": [k + 1 for k in frames], "label_ms": labels,
+        "real_ms": None if real is None else [round(r, 1) for r in real],
+        "time_labels": (f"columns are the tables' labels, {protocol.label_ms_per_frame:g} ms per predicted frame"
+                        + ("" if real is None or protocol.real_ms_per_frame == protocol.label_ms_per_frame else
+                           f"; in these files a frame is {protocol.real_ms_per_frame:.1f} ms, so the "
+                           f"{labels[-1]} ms column is {real[-1]:.0f} ms of motion")),
+        "aggregation": "windows pooled" if protocol.pooled else "mean over actions of the per-action means",
+        "missing": meta.get("missing", {}), "validation": meta.get("validation"),
+        "tables": tables,
+    }

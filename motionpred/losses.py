@@ -18,6 +18,10 @@ predicted frame is penalised too; ``jump=0`` looks only inside the prediction, a
   ``((max(v, hi) - hi) * f)^2``, so its f equals ``w = f^2`` here: the paper's best run (0.1, 0.1)
   is ``vel=0.01,acc=0.01``. Values left out by the 4 rad rule contribute zero, as the paper's
   code sets them to zero (the two agree whenever 0 lies inside [lo, hi]).
+- match: ``w * mean_joints(||v_pred - v_true||_2)``: the prediction's velocity (``vel``) or
+  acceleration (``acc``) against the ground truth's, per joint (siMLPe's velocity loss with
+  ``mpjpe+match:vel=1``); no statistics. The base ``mpjpe`` is the mean per-joint Euclidean
+  distance (siMLPe's position loss), for "xyz" (mm) or any 3-value representation.
 - deviation: ``w * mean(relu(|v - mean| / std - k))``. ``k=0`` is the paper's code
   (``mean(|(v - mean) / std| * f)``, factor outside, so w = f); ``k=1.5`` its text (only values
   beyond mean +- 1.5 std are penalised). Dimensions with zero std (constant in training) are left out.
@@ -33,8 +37,8 @@ import torch.nn.functional as F
 from motionpred import kinematics, representations, rotations
 from motionpred.errors import MotionpredError
 
-BASE_LOSSES = ("mse", "l1", "smooth_l1", "geodesic")
-TERMS = ("outlier", "deviation")
+BASE_LOSSES = ("mse", "l1", "smooth_l1", "geodesic", "mpjpe")
+TERMS = ("outlier", "deviation", "match")
 QUANTITIES = {"vel": "velocity", "acc": "acceleration"}
 # Constant training dimensions have (near) zero std; deviation ignores them rather than divide.
 MIN_STD = 1e-8
@@ -57,6 +61,7 @@ class LossConfig:
     base: str = "mse"  # mse | l1 | smooth_l1 | geodesic
     outlier: TermConfig | None = None  # the paper's percentile-bound term
     deviation: TermConfig | None = None  # the paper's mean/std term
+    match: TermConfig | None = None  # velocity/acceleration against the ground truth's (siMLPe's velocity loss)
 
 
 def parse_loss(spec: str) -> LossConfig:
@@ -89,8 +94,8 @@ def set_term_value(term: TermConfig, key: str, value, where: str = "loss term") 
     try:
         if key == "kin":
             parsed = str(value)
-            if parsed not in kinematics.KINEMATICS:
-                raise ValueError(f"kin must be one of {kinematics.KINEMATICS}")
+            if parsed not in kinematics.KINDS:
+                raise ValueError(f"kin must be one of {kinematics.KINDS}")
         elif key == "jump":
             if isinstance(value, bool):
                 parsed = value
@@ -156,11 +161,32 @@ def kinematic_quantity(pred_aa: torch.Tensor, src_aa: torch.Tensor, term: TermCo
     return fn(seq, term.kin, term.max_delta)
 
 
+def _position_term(term: TermConfig, name: str) -> TermConfig:
+    """A term of a position model: kinematics "xyz" (the only kind positions have)."""
+    if term.kin not in ("aa", kinematics.POSITION_KINEMATICS):
+        raise MotionpredError(f"loss term {name!r}: kin={term.kin} is for rotations; the xyz representation "
+                              "uses position kinematics (leave kin unset)")
+    return replace(term, kin=kinematics.POSITION_KINEMATICS)
+
+
+def _joint_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Mean Euclidean distance per 3-value joint: (..., J*3) pairs -> scalar."""
+    return (a - b).reshape(a.shape[:-1] + (-1, 3)).norm(dim=-1).mean()
+
+
 class MotionLoss(torch.nn.Module):
-    """Total loss = base + kinematic terms. Inputs in radians; returns (total, {name: value})."""
+    """Total loss = base + kinematic terms. Inputs in radians (mm for "xyz"); returns (total, {name: value}).
+
+    For the "xyz" representation the kinematic terms use position kinematics ("xyz": finite
+    differences) with `kinematic_stats` of positions; ``kin`` must be left at its default."""
 
     def __init__(self, cfg: LossConfig, kinematic_stats: dict, representation: str, num_joints: int):
         super().__init__()
+        if representation == representations.POSITIONS:
+            cfg = replace(cfg, **{name: _position_term(getattr(cfg, name), name) for name in TERMS
+                                  if getattr(cfg, name) is not None})
+        if cfg.base == "mpjpe" and representations.joint_dim(representation) != 3:
+            raise MotionpredError(f"loss mpjpe needs 3 values per joint (xyz or aa), not {representation!r}")
         self.cfg = cfg
         self.representation = representation
         self.num_joints = num_joints
@@ -174,7 +200,9 @@ class MotionLoss(torch.nn.Module):
                 if weight == 0:
                     continue
                 key = f"{name}.{term.kin}.{quantity}"
-                if name == "outlier":
+                if name == "match":
+                    pass  # compares with the ground truth: no statistics
+                elif name == "outlier":
                     lo, hi = term_bounds(kinematic_stats, term, quantity)
                     self.register_buffer(f"{key}.lo".replace(".", "_"), lo)
                     self.register_buffer(f"{key}.hi".replace(".", "_"), hi)
@@ -195,6 +223,8 @@ class MotionLoss(torch.nn.Module):
             return F.l1_loss(pred_feats, tgt_feats)
         if base == "smooth_l1":
             return F.smooth_l1_loss(pred_feats, tgt_feats)
+        if base == "mpjpe":
+            return _joint_distance(pred_feats, tgt_feats)
         pred_r = representations.decode_rotmat(pred_feats, self.representation, self.num_joints)
         tgt_r = representations.decode_rotmat(tgt_feats, self.representation, self.num_joints)
         return rotations.geodesic_angle(pred_r, tgt_r).mean()
@@ -208,6 +238,11 @@ class MotionLoss(torch.nn.Module):
             src_aa = representations.decode(src_feats[:, -2:], self.representation, self.num_joints)
             for name, quantity, weight, term in self.terms:
                 values, mask = kinematic_quantity(pred_aa, src_aa, term, quantity)
+                if name == "match":
+                    tgt_aa = representations.decode(tgt_feats, self.representation, self.num_joints)
+                    true, _ = kinematic_quantity(tgt_aa, src_aa, term, quantity)
+                    parts[f"{name}.{quantity}"] = weight * ((values - true) * mask).norm(dim=-1).mean()
+                    continue
                 if name == "outlier":
                     lo = self._buf(name, term, quantity, "lo")
                     hi = self._buf(name, term, quantity, "hi")

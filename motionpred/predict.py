@@ -106,6 +106,9 @@ def predict_file(predictor: Predictor, path: str | os.PathLike, out: str | os.Pa
     and write the input followed by the prediction (or only the prediction) as .bvh or .npz.
 
     The root translation is held at its last observed value: the models predict rotations only."""
+    if predictor.representation == representations.POSITIONS:
+        raise MotionpredError(f"{predictor.name}: a position (xyz) model predicts joint positions, not the "
+                              "rotations a mocap file holds; use a rotation model (--representation aa, ...)")
     motion = formats.load(path, format=input_format)
     if not motion.skeleton.same_structure(predictor.skeleton):
         raise MotionpredError(

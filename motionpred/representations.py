@@ -2,8 +2,10 @@
 
 Representations (per joint feature size): ``aa`` axis-angle (3, the paper's), ``rotmat`` the
 row-major rotation matrix (9), ``quat`` the quaternion (x, y, z, w) with w >= 0 (4), ``6d`` the
-first two matrix columns (6). A frame of J joints becomes J * joint_dim features, each joint's
-features contiguous. Decoding maps any model output back to a valid rotation: rotation matrices
+first two matrix columns (6); and ``xyz``, joint positions (3) in mm: not rotations at all but
+the positions of a benchmark protocol's forward kinematics (root-relative, the protocol's
+predicted joints), which a folder made by ``prepare --protocol`` holds beside the rotations.
+A frame of J joints becomes J * joint_dim features, each joint's features contiguous. Decoding maps any model output back to a valid rotation: rotation matrices
 are projected onto SO(3) (through the quaternion), quaternions normalised, 6D vectors orthonormalised.
 """
 
@@ -15,7 +17,13 @@ import torch
 from motionpred import rotations
 from motionpred.errors import MotionpredError
 
-JOINT_DIM = {"aa": 3, "rotmat": 9, "quat": 4, "6d": 6}
+JOINT_DIM = {"aa": 3, "rotmat": 9, "quat": 4, "6d": 6, "xyz": 3}
+POSITIONS = "xyz"  # the one representation of joint positions; the others encode rotations
+
+
+def is_rotation(rep: str) -> bool:
+    """True for the representations of joint rotations, False for "xyz" (joint positions)."""
+    return joint_dim(rep) and rep != POSITIONS
 
 
 def joint_dim(rep: str) -> int:
@@ -25,9 +33,9 @@ def joint_dim(rep: str) -> int:
 
 
 def encode(aa: torch.Tensor, rep: str) -> torch.Tensor:
-    """(..., J, 3) axis-angle -> (..., J * joint_dim) features."""
+    """(..., J, 3) axis-angle (positions for "xyz") -> (..., J * joint_dim) features."""
     jd = joint_dim(rep)
-    if rep == "aa":
+    if rep in ("aa", POSITIONS):
         feats = aa
     elif rep == "rotmat":
         feats = rotations.aa_to_rotmat(aa).flatten(-2)  # (..., J, 9)
@@ -48,6 +56,8 @@ def project_to_rotation(mats: torch.Tensor) -> torch.Tensor:
 def decode_rotmat(feats: torch.Tensor, rep: str, num_joints: int) -> torch.Tensor:
     """(..., J * joint_dim) features -> (..., J, 3, 3) valid rotation matrices."""
     jd = joint_dim(rep)
+    if rep == POSITIONS:
+        raise MotionpredError("the xyz representation holds joint positions, not rotations")
     x = feats.reshape(feats.shape[:-1] + (num_joints, jd))  # (..., J, jd)
     if rep == "aa":
         return rotations.aa_to_rotmat(x)
@@ -59,8 +69,8 @@ def decode_rotmat(feats: torch.Tensor, rep: str, num_joints: int) -> torch.Tenso
 
 
 def decode(feats: torch.Tensor, rep: str, num_joints: int) -> torch.Tensor:
-    """(..., J * joint_dim) features -> (..., J, 3) axis-angle radians."""
-    if rep == "aa":
+    """(..., J * joint_dim) features -> (..., J, 3) axis-angle radians (positions for "xyz")."""
+    if rep in ("aa", POSITIONS):
         return feats.reshape(feats.shape[:-1] + (num_joints, 3))
     return rotations.rotmat_to_aa(decode_rotmat(feats, rep, num_joints))
 

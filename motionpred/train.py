@@ -39,7 +39,7 @@ from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import OPTIMIZERS, Config, check_device
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionpredError
-from motionpred.evaluate import default_horizons, validation_mae, zero_velocity_predictor
+from motionpred.evaluate import default_horizons, validation_mae, validation_mpjpe, zero_velocity_predictor
 from motionpred.losses import MotionLoss, loss_spec
 from motionpred.predict import Predictor
 
@@ -91,10 +91,28 @@ def make_optimizer(cfg: Config, params) -> tuple[torch.optim.Optimizer, torch.op
     return opt, torch.optim.lr_scheduler.LambdaLR(opt, factor)
 
 
+def cosine_lr(lr: float, min_lr: float, share: float) -> float:
+    """The cosine schedule's lr after `share` (0..1) of the run."""
+    return min_lr + 0.5 * (lr - min_lr) * (1.0 + math.cos(math.pi * min(max(share, 0.0), 1.0)))
+
+
+def model_joints(data: PreparedData, representation: str) -> int:
+    """Joints the model sees: the skeleton's, or the protocol's predicted joints for "xyz"."""
+    return len(data.xyz_joints) if representation == representations.POSITIONS else data.num_joints
+
+
+def window_source(representation: str) -> str:
+    return "positions" if representation == representations.POSITIONS else "rotations"
+
+
 def fit_normalizer(data: PreparedData, representation: str, seed: int) -> representations.Normalizer:
     """z-score statistics of the training split in the model's representation."""
     if representation == "aa":
         return representations.Normalizer(data.mean, data.std)
+    if representation == representations.POSITIONS:
+        dims = [3 * j + k for j in data.xyz_joints for k in range(3)]
+        norm = data.meta["position_normalization"]
+        return representations.Normalizer(np.asarray(norm["mean"])[dims], np.asarray(norm["std"])[dims])
     frames = np.concatenate([np.asarray(data.clip_array(i)) for i, c in enumerate(data.clips)
                              if c["split"] == "train"])  # (F, J, 3)
     if len(frames) > NORMALIZER_FRAMES:
@@ -111,6 +129,8 @@ class TrainResult:
     stopped: str  # "epochs" | "time" | "early_stopping" | "nan"
     windows_per_s: float
     baseline_mae: dict | None = None  # zero-velocity's validation MAE on the same windows
+    metric: str = "MAE"  # what best_mae and baseline_mae hold: "MAE" (rad) or "MPJPE" (mm, xyz models)
+    score_key: str = ""  # the entry of best_mae that chose the checkpoint
 
 
 def _rng_state() -> dict:
@@ -288,28 +308,34 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
 
     rep = cfg.data.representation
     jd = representations.joint_dim(rep)
-    model = models.build(cfg.model.name, data.num_joints, jd, data.src_len, data.tgt_len, **cfg.model.params)
+    num_joints = model_joints(data, rep)
+    positions = rep == representations.POSITIONS
+    model = models.build(cfg.model.name, num_joints, jd, data.src_len, data.tgt_len, **cfg.model.params)
     normalizer = fit_normalizer(data, rep, t.seed) if ckpt is None else representations.Normalizer(
         ckpt["normalization"]["mean"], ckpt["normalization"]["std"])
-    predictor = Predictor(model=model, representation=rep, normalizer=normalizer, num_joints=data.num_joints,
+    predictor = Predictor(model=model, representation=rep, normalizer=normalizer, num_joints=num_joints,
                           src_len=data.src_len, tgt_len=data.tgt_len, fps=data.fps, skeleton=data.skeleton,
                           name=cfg.model.name).to(device)
-    loss_fn = MotionLoss(cfg.loss, data.meta["kinematics"], rep, data.num_joints).to(device)
+    kinematic_stats = data.meta["position_kinematics"] if positions else data.meta["kinematics"]
+    loss_fn = MotionLoss(cfg.loss, kinematic_stats, rep, num_joints).to(device)
+    source = window_source(rep)
 
-    train_set = WindowDataset(data, "train", stride=cfg.data.train_stride)
+    train_set = WindowDataset(data, "train", stride=cfg.data.train_stride, source=source)
     if cfg.data.train_fraction < 1.0:
         keep = np_rng.choice(len(train_set), int(len(train_set) * cfg.data.train_fraction), replace=False)
         train_set.index = train_set.index[np.sort(keep)]
     if len(train_set) == 0:
         raise MotionpredError(f"{data.root}: no training windows of {data.src_len + data.tgt_len} frames")
-    val_set = WindowDataset(data, "validation")
+    val_set = WindowDataset(data, "validation", source=source)
     if len(val_set) == 0:
         log.warning("no validation windows: best.pt follows the training loss")
 
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
     horizons = default_horizons(data.tgt_len)
-    last_h = str(horizons[-1])
+    # the checkpoint is chosen on: MAE at the last horizon; for position models the MPJPE over all frames
+    val_key, score_key = ("val_mpjpe", "mean") if positions else ("val_mae", str(horizons[-1]))
+    validate = validation_mpjpe if positions else validation_mae
     # history: the metrics.jsonl records, kept in the checkpoint so the two always agree
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": None, "bad_epochs": 0, "history": []}
     if ckpt is not None:
@@ -343,13 +369,15 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
 
     def checkpoint_state() -> dict:
         return {"config": cfg.to_dict(),
-                "model": {"name": cfg.model.name, "params": dict(cfg.model.params), "num_joints": data.num_joints,
-                          "joint_dim": jd, "src_len": data.src_len, "tgt_len": data.tgt_len, "representation": rep},
+                "model": {"name": cfg.model.name, "params": dict(cfg.model.params), "num_joints": num_joints,
+                          "joint_dim": jd, "src_len": data.src_len, "tgt_len": data.tgt_len, "representation": rep,
+                          "xyz_joints": data.xyz_joints if positions else None},
                 "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
                 "normalization": normalizer.state(),
                 "kinematics": data.meta["kinematics"],
                 "data": {"path": str(data.root), "fps": data.fps, "skeleton": data.skeleton.to_dict(),
-                         "src_len": data.src_len, "tgt_len": data.tgt_len},
+                         "src_len": data.src_len, "tgt_len": data.tgt_len,
+                         "protocol": (data.protocol or {}).get("name")},
                 "optimizer": optimizer.state_dict() if optimizer else {},
                 "scheduler": scheduler.state_dict() if scheduler else {},
                 "rng": _rng_state(),
@@ -371,8 +399,14 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
             out_of_time = False
             for b in bar:
                 src, tgt = train_set.batch(order[b * t.batch_size:(b + 1) * t.batch_size])
-                src = src.to(device).reshape(src.shape[0], src.shape[1], data.num_joints, 3)
-                tgt = tgt.to(device).reshape(tgt.shape[0], tgt.shape[1], data.num_joints, 3)
+                src = src.to(device).reshape(src.shape[0], src.shape[1], num_joints, 3)
+                tgt = tgt.to(device).reshape(tgt.shape[0], tgt.shape[1], num_joints, 3)
+                if optimizer is not None and cfg.optim.schedule == "cosine":
+                    share = state["step"] / total_steps
+                    if budget_s:
+                        share = max(share, (time.perf_counter() - start_time) / budget_s)
+                    for group in optimizer.param_groups:
+                        group["lr"] = cosine_lr(cfg.optim.lr, cfg.optim.min_lr, share)
                 ratio = 0.0
                 if getattr(model, "teacher_forcing", False) and t.teacher_forcing_until > 0:
                     share = state["step"] / total_steps
@@ -413,10 +447,10 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
                       "train_parts": {k: v / max(count, 1) for k, v in sums.items()},
                       "seconds": train_s, "windows_per_s": throughput, "windows": seen}
             if len(val_set):
-                record["val_loss"] = _validation_loss(predictor, loss_fn, val_set, rep, data.num_joints,
+                record["val_loss"] = _validation_loss(predictor, loss_fn, val_set, rep, num_joints,
                                                       t.eval_batch_size, t.bf16)
-                record["val_mae"] = validation_mae(predictor, val_set, data, t.eval_batch_size, bf16=t.bf16)
-                score_now = record["val_mae"][last_h]
+                record[val_key] = validate(predictor, val_set, data, t.eval_batch_size, bf16=t.bf16)
+                score_now = record[val_key][score_key]
             else:
                 score_now = record["train_loss"]
             state["epoch"] = epoch
@@ -424,7 +458,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
             record["elapsed_s"] = state["elapsed_s"]
             improved = state["best"] is None or score_now < state["best"]["score"]
             if improved:
-                state["best"] = {"score": score_now, "epoch": epoch, "val_mae": record.get("val_mae")}
+                state["best"] = {"score": score_now, "epoch": epoch, "val_mae": record.get(val_key)}
                 state["bad_epochs"] = 0
             else:
                 state["bad_epochs"] += 1
@@ -435,9 +469,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
                 save_checkpoint(payload, run / "best.pt")
             _write_metrics(run / "metrics.jsonl", state["history"])
             events.scalars(record, epoch)
-            log.info("epoch %d: train %.4g, val %s, MAE@%s %s, %.0f windows/s", epoch, record["train_loss"],
-                     f"{record['val_loss']:.4g}" if "val_loss" in record else "-", last_h,
-                     f"{record['val_mae'][last_h]:.4f}" if "val_mae" in record else "-", throughput)
+            log.info("epoch %d: train %.4g, val %s, %s@%s %s, %.0f windows/s", epoch, record["train_loss"],
+                     f"{record['val_loss']:.4g}" if "val_loss" in record else "-", val_key, score_key,
+                     f"{record[val_key][score_key]:.4f}" if val_key in record else "-", throughput)
             if out_of_time:
                 stopped = "time"
                 break
@@ -448,9 +482,11 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
         events.close()
     best = state["best"]
     # doing nothing (repeating the last observed frame) on the same windows: the bar a model must clear
-    baseline = validation_mae(zero_velocity_predictor(data), val_set, data, t.eval_batch_size) if len(val_set) else None
+    baseline = validate(zero_velocity_predictor(data, rep), val_set, data, t.eval_batch_size) \
+        if len(val_set) else None
     return TrainResult(run=run, epochs=state["epoch"], best_mae=best["val_mae"] if best else None,
-                       stopped=stopped, windows_per_s=throughput, baseline_mae=baseline)
+                       stopped=stopped, windows_per_s=throughput, baseline_mae=baseline,
+                       metric="MPJPE" if positions else "MAE", score_key=score_key)
 
 
 @torch.no_grad()
