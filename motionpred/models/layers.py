@@ -340,3 +340,100 @@ class EncoderStack(nn.Module):
         for layer in self.layers[:-1]:
             x = layer(x)
         return self.layers[-1](x, keep)
+
+
+# ------------------------------------------------------------------------------------------------
+# the MLP's time-mixing blocks, one autograd node for the whole stack
+
+class _TimeMixStack(torch.autograd.Function):
+    """c_{k+1} = c_k + LayerNorm_D(W_k c_k + b_k), k = 1..K, on c laid out (N, M), M = B * D.
+
+    With the frames as rows, each block's time mixing is one (N, N) @ (N, M) matmul, and the
+    LayerNorm over the D features of every (frame, window) is over rows of the (N * B, D) view.
+    `time_mix_stack` describes the numerics; this is its training form: the forward keeps, per
+    block, the matmul's input, the LayerNorm's input and its row statistics, and the backward is
+    one pass over the blocks (torch's LayerNorm backward kernel, two matmuls, the residual's
+    gradient accumulated in place by addmm_)."""
+
+    @staticmethod
+    def forward(ctx, c: torch.Tensor, features: int, eps: float, matmul_dtype: torch.dtype,
+                *params: torch.Tensor) -> torch.Tensor:
+        saved = []
+        c = _time_mix_blocks(c, features, eps, matmul_dtype, params, saved)
+        ctx.save_for_backward(*saved, *params)
+        ctx.features, ctx.matmul_dtype, ctx.blocks = features, matmul_dtype, len(params) // 4
+        return c
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        features, matmul_dtype, blocks = ctx.features, ctx.matmul_dtype, ctx.blocks
+        tensors = ctx.saved_tensors
+        saved, params = tensors[:4 * blocks], tensors[4 * blocks:]
+        grads: list[torch.Tensor | None] = [None] * len(params)
+        g = grad.contiguous()  # (N, M): the gradient of the residual stream, updated in place below
+        owned = False
+        for k in reversed(range(blocks)):
+            c_in, mixed, mean, rstd = saved[4 * k:4 * k + 4]  # (N, M) x 2, (N * B, 1) x 2
+            weight, _, gamma, beta = params[4 * k:4 * k + 4]
+            grad_mixed, grad_gamma, grad_beta = torch.ops.aten.native_layer_norm_backward(
+                g.view(-1, features), mixed.view(-1, features), [features], mean, rstd, gamma, beta,
+                [True, True, True])
+            grad_mixed = grad_mixed.view(g.shape)  # (N, M)
+            grad_bias = grad_mixed.sum(1, keepdim=True)  # (N, 1)
+            w = weight.to(matmul_dtype)
+            gm = grad_mixed.to(matmul_dtype)
+            grad_weight = torch.mm(gm, c_in.T).to(weight.dtype)  # (N, N)
+            if w.dtype == g.dtype:
+                g = g.addmm_(w.T, gm) if owned else torch.addmm(g, w.T, gm)  # g + Wᵀ grad_mixed
+            else:
+                back = torch.mm(w.T, gm)  # (N, M) in the matmul dtype
+                g = g.add_(back) if owned else g + back
+            owned = True
+            grads[4 * k:4 * k + 4] = [grad_weight, grad_bias, grad_gamma, grad_beta]
+        return (g, None, None, None, *grads)
+
+
+def _time_mix_blocks(c: torch.Tensor, features: int, eps: float, matmul_dtype: torch.dtype,
+                     params: tuple[torch.Tensor, ...], saved: list | None) -> torch.Tensor:
+    """The forward of `time_mix_stack`; appends (matmul input, LayerNorm input, mean, rstd) of
+    every block to `saved` unless it is None."""
+    for k in range(0, len(params), 4):
+        weight, _, gamma, beta = params[k:k + 4]
+        c_in = c.to(matmul_dtype)  # (N, M); c itself where the dtypes agree
+        # The bias b_k (N, 1) is constant over each row of D features that the LayerNorm then
+        # centres, so LayerNorm_D(W c + b) = LayerNorm_D(W c): it is left out of the forward (its
+        # gradient, which is zero up to rounding, is still computed in the backward).
+        mixed = torch.mm(weight.to(matmul_dtype), c_in).to(c.dtype)  # (N, M)
+        y, mean, rstd = torch.native_layer_norm(mixed.view(-1, features), [features], gamma, beta, eps)
+        if saved is not None:
+            saved += [c_in, mixed, mean, rstd]
+        c = y.view(c.shape).add_(c)  # (N, M): the residual
+    return c
+
+
+def time_mix_stack(c: torch.Tensor, features: int, eps: float, weights: list[torch.Tensor],
+                   biases: list[torch.Tensor], gammas: list[torch.Tensor],
+                   betas: list[torch.Tensor]) -> torch.Tensor:
+    """K residual time-mixing blocks, c + LayerNorm_D(W_k c + b_k), on c (N, B * D) -> (N, B * D).
+
+    c holds B windows of N frames x D features with the frames as rows: c[n, b * D + d]. W_k is
+    (N, N), b_k (N, 1), the LayerNorm's gamma_k and beta_k (D,) with epsilon `eps`. The same
+    function as the MLP's TimeMLPBlock stack on (B, N, D) (LayerNorm over features, no dropout),
+    whose batch of B (N, N) @ (N, D) matmuls becomes one (N, N) @ (N, B * D) matmul here.
+
+    Dtypes: under autocast (c's device) the matmuls take the autocast dtype and everything else,
+    the residual stream included, stays in float32, as the plain blocks do under autocast
+    (a float32 bias is added to each matmul's output there); otherwise everything runs in c's
+    dtype. With gradients needed the stack is one autograd node (_TimeMixStack)."""
+    device = c.device.type
+    if torch.is_autocast_enabled(device):
+        matmul_dtype = torch.get_autocast_dtype(device)
+        c = c.float()
+    else:
+        matmul_dtype = c.dtype
+    params = tuple(t for block in zip(weights, biases, gammas, betas) for t in block)
+    with torch.autocast(device, enabled=False):
+        if torch.is_grad_enabled() and (c.requires_grad or any(p.requires_grad for p in params)):
+            return _TimeMixStack.apply(c.contiguous(), features, eps, matmul_dtype, *params)
+        return _time_mix_blocks(c.contiguous(), features, eps, matmul_dtype, params, None)

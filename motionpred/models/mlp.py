@@ -19,6 +19,14 @@ N -> T ends the model instead, initialised to pick the first min(N, T) frames (f
 T > N, start at zero offset): at initialisation it is siMLPe's read-out, and any T works.
 
 With D = 72 and the defaults (N = 50, 48 blocks) it has 141,048 parameters (siMLPe: ~0.14 M).
+
+Speed, a training detail: `forward` runs the same function with the activations laid out
+(N, B * D), frames as rows, so that each block's time mixing is one (N, N) @ (N, B * D) matmul
+rather than a batch of B (N, N) @ (N, D) ones, and the block stack is one autograd node
+(motionpred.models.layers.time_mix_stack). `reference_forward` is the plain module's computation,
+on (B, N, D) through the TimeMLPBlock modules; the fast path is taken for the LayerNorm over
+features without dropout (or in eval mode), `reference_forward` otherwise or with
+``fast_path = False``. Both use the same parameters, so checkpoints do not depend on it.
 """
 
 import math
@@ -29,6 +37,7 @@ import torch
 from torch import nn
 
 from motionpred.models.base import MotionModel
+from motionpred.models.layers import time_mix_stack
 
 NORM_AXES = ("features", "time")
 
@@ -95,6 +104,7 @@ class MLP(MotionModel):
 
     config_type: ClassVar[type] = Config
     teacher_forcing: ClassVar[bool] = False
+    fast_path: bool = True  # forward through the (N, B * D) layout where it applies; not saved
 
     def __init__(self, num_joints: int, joint_dim: int, src_len: int, tgt_len: int, **hparams):
         super().__init__(num_joints, joint_dim, src_len, tgt_len, **hparams)
@@ -121,6 +131,33 @@ class MLP(MotionModel):
 
     def forward(self, src: torch.Tensor) -> torch.Tensor:
         """src (B, S, D) -> (B, T, D)."""
+        cfg = self.config
+        if (self.fast_path and cfg.norm_axis == "features"
+                and (cfg.dropout == 0.0 or not self.training)):
+            return self.fast_forward(src)
+        return self.reference_forward(src)
+
+    def fast_forward(self, src: torch.Tensor) -> torch.Tensor:
+        """reference_forward with the activations laid out (N, B * D): c[n, b * D + d].
+
+        src (B, S, D) -> (B, T, D). Only for the LayerNorm over features and no dropout."""
+        batch, _, features = src.shape
+        frames = self.frames
+        x = src[:, -frames:].transpose(0, 1).reshape(frames, -1)  # (N, B * D)
+        c = torch.mm(self.dct, x)  # (N, B * D): DCT over time
+        c = self.feature_in(c.view(-1, features)).view(frames, -1)  # (N * B, D) -> (N, B * D)
+        blocks = list(self.blocks)
+        c = time_mix_stack(c, features, blocks[0].norm.eps, [b.weight for b in blocks],
+                           [b.bias for b in blocks], [b.norm.weight for b in blocks],
+                           [b.norm.bias for b in blocks])  # (N, B * D)
+        y = self.feature_out(c.view(-1, features)).view(frames, -1)  # (N, B * D)
+        y = torch.mm(self.dct.T, y)  # (N, B * D): inverse DCT
+        out = torch.addmm(self.time_out.bias.unsqueeze(1), self.time_out.weight, y)  # (T, B * D)
+        out = out.view(-1, batch, features).transpose(0, 1)  # (B, T, D)
+        return out + src[:, -1:]
+
+    def reference_forward(self, src: torch.Tensor) -> torch.Tensor:
+        """src (B, S, D) -> (B, T, D): the plain module, through the TimeMLPBlock modules."""
         x = src[:, -self.frames:]  # (B, N, D)
         # DCT first, as siMLPe: the Linears' biases then act on every time coefficient
         c = self.feature_in(torch.matmul(self.dct, x))  # (B, N, D): DCT coefficients over time
