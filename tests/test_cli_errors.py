@@ -70,7 +70,7 @@ TRAIN_CASES = [
     (["--set", "data.train_stride=0"], "config data.train_stride: expected an integer >= 1, got 0"),
     (["--set", "data.train_fraction=0"], "config data.train_fraction: expected a number in (0, 1], got 0.0"),
     (["--set", "data.train_fraction=1.5"], "config data.train_fraction: expected a number in (0, 1], got 1.5"),
-    (["--set", "data.representation=euler"], "config data.representation: expected one of aa, rotmat, quat, 6d, "
+    (["--set", "data.representation=euler"], "config data.representation: expected one of aa, rotmat, quat, 6d, xyz, "
                                              "got 'euler'"),
     (["--set", "train.eval_batch_size=0"], "config train.eval_batch_size: expected an integer >= 1, got 0"),
     (["--set", "train.patience=0"], "config train.patience: expected an integer >= 1, got 0"),
@@ -92,7 +92,7 @@ TRAIN_CASES = [
     (["--set", "optim.warmup=0"], "config optim.warmup: expected an integer >= 1, got 0"),
     (["--set", "optim.grad_clip=-1"], "config optim.grad_clip: expected a finite number >= 0, got -1.0"),
     (["--set", "optim.grad_clip=Infinity"], "config optim.grad_clip: expected a finite number >= 0, got inf"),
-    (["--set", "loss.base=l3"], "config loss.base: expected one of mse, l1, smooth_l1, geodesic, got 'l3'"),
+    (["--set", "loss.base=l3"], "config loss.base: expected one of mse, l1, smooth_l1, geodesic, mpjpe, got 'l3'"),
     (["--set", "loss.outlier.vel=-0.1"], "config loss.outlier.vel: expected a finite number >= 0, got -0.1"),
     (["--set", "loss.outlier.vel=[1]"], "config loss.outlier.vel: expected a number, got [1]"),
     (["--set", "loss.outlier.hi=150"], "config loss.outlier.hi: expected a number in [0, 100], got 150.0"),
