@@ -387,10 +387,35 @@ def print_protocol_report(reports: list[dict]) -> None:
             per.append({"action": "mean", "windows": table["windows"],
                         **{f"{lab} ms": _fmt_err(table["mean"][lab], table) for lab in labels}})
             print(format_table(per, ["action", "windows", *[f"{lab} ms" for lab in labels]]))
+            for pub in table.get("published", []):
+                _print_published(report["model"], table, pub)
     missing = {split: actions for split, actions in first.get("missing", {}).items() if actions}
     for split, actions in missing.items():
         print(f"missing: no {split} file of {', '.join(actions)} " +
               ("(not scored, not in the means above)" if split == "test" else "(scored, but not trained on)"))
+
+
+def _print_published(model: str, table: dict, pub: dict) -> None:
+    """A published method's rows beside the model's, on the actions both report."""
+    labels = [lab for lab in pub["labels_ms"] if lab in table["mean"]]
+    if "common_mean" not in pub:
+        if pub.get("mean"):
+            print(f"{pub['method']} ({pub['source']}): " + "  ".join(f"{lab} ms {pub['mean'][lab]:g}"
+                                                                    for lab in pub["labels_ms"]) +
+                  f" (mean over {len(pub['mean_over'])} actions: not comparable with a mean over fewer)")
+        return
+    rows = []
+    for action in pub["common_actions"]:
+        rows.append({"action": action, "who": model, **{f"{lab} ms": _fmt_err(table["per_action"][action]["values"][lab],
+                                                                               table) for lab in labels}})
+        rows.append({"action": "", "who": pub["method"], **{f"{lab} ms": f"{pub['per_action'][action][lab]:.2f}"
+                                                            for lab in labels}})
+    n = len(pub["common_actions"])
+    rows.append({"action": f"mean of {n}", "who": model, **{f"{lab} ms": _fmt_err(pub["ours_common_mean"][lab], table)
+                                                             for lab in labels}})
+    rows.append({"action": "", "who": pub["method"], **{f"{lab} ms": f"{pub['common_mean'][lab]:.2f}" for lab in labels}})
+    print(f"\nbeside {pub['method']} ({pub['source']}), on the {n} actions both have:")
+    print(format_table(rows, ["action", "who", *[f"{lab} ms" for lab in labels]]))
 
 
 def _fmt_err(value: float, table: dict) -> str:

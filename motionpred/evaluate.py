@@ -289,6 +289,24 @@ def _aggregate(per_window: np.ndarray, actions: np.ndarray, pooled: bool, frames
             "curve": [float(v) for v in curve]}
 
 
+def _published_beside(pub, entry: dict) -> dict:
+    """A published row set beside a table's values: theirs and ours, each as the mean over the
+    actions both have (and at the horizons both report), so the two numbers compare."""
+    theirs = dict(pub.per_action)
+    common = [a for a in entry["per_action"] if a in theirs]
+    labels = [lab for lab in pub.labels_ms if lab in entry["mean"]]
+    out = {"method": pub.method, "source": pub.source, "labels_ms": list(pub.labels_ms),
+           "per_action": {a: dict(zip(pub.labels_ms, v)) for a, v in theirs.items()},
+           "mean": dict(zip(pub.labels_ms, pub.mean)) if pub.mean else None, "mean_over": list(pub.mean_over),
+           "common_actions": common}
+    if common:
+        index = {lab: i for i, lab in enumerate(pub.labels_ms)}
+        out["common_mean"] = {lab: float(np.mean([theirs[a][index[lab]] for a in common])) for lab in labels}
+        out["ours_common_mean"] = {lab: float(np.mean([entry["per_action"][a]["values"][lab] for a in common]))
+                                   for lab in labels}
+    return out
+
+
 def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int = 256, progress: bool = False,
                       baseline: bool = True, bf16: bool = False) -> dict:
     """Every table of the folder's protocol (angles and 3D, each window rule) for one model, and
@@ -352,6 +370,7 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
                 zero = _aggregate(np.concatenate(errors[("zero_velocity", t.name)]), actions, protocol.pooled,
                                   frames, labels)
                 entry["zero_velocity"] = {"mean": zero["mean"], "per_action": zero["per_action"]}
+            entry["published"] = [_published_beside(pub, entry) for pub in protocol.published if pub.table == t.name]
             tables[t.name] = entry
     meta = data.protocol
     return {

@@ -90,6 +90,20 @@ class Table:
 
 
 @dataclass(frozen=True)
+class Published:
+    """Published numbers of one table, to print beside a model's: per action (and their mean) at
+    the horizons given (labels in the tables' ms)."""
+
+    table: str  # the Table's name
+    method: str  # "PGBIG (CVPR 2022)"
+    source: str  # where the numbers are from (a paper's table, a released file)
+    labels_ms: tuple[str, ...]  # the horizons reported, as the table labels them ("80", ...)
+    per_action: tuple[tuple[str, tuple[float, ...]], ...]  # (action, values at labels_ms)
+    mean: tuple[float, ...] = ()  # the method's own mean row over its actions; () when not given
+    mean_over: tuple[str, ...] = ()  # the actions its mean row covers
+
+
+@dataclass(frozen=True)
 class Protocol:
     """A named benchmark protocol (see the module docstring for the conventions)."""
 
@@ -122,6 +136,7 @@ class Protocol:
     # Exp-map protocols: the row channels angle models predict when the reference fixes them
     # (H3.6M's 48); () when they are computed from the training files (CMU: std >= 1e-4, less 0-5).
     angle_channels: tuple[int, ...] = ()
+    published: tuple[Published, ...] = ()  # published rows `evaluate --protocol` prints beside a model's
 
     def window_rule(self, name: str) -> WindowRule:
         """The window rule called `name`; KeyError listing the known ones otherwise."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import PurePosixPath
 
 from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, FileRole, JointSet, LengthVariant,
-                                       Metric, Protocol, Splits, Table, WindowRule)
+                                       Metric, Protocol, Published, Splits, Table, WindowRule)
 from motionpred.protocols.windows import CMU_DRAWS, SEED
 
 SOURCE_FPS = 120.0  # ../shared/data/README.md; the reference code never states it
@@ -43,6 +43,27 @@ def assign(rel: PurePosixPath) -> FileRole | None:
     if split not in SPLIT_FOLDERS or action not in ACTIONS:
         return None
     return FileRole(split=split, action=action)
+
+# PGBIG's released per-action 3D results (I = 10, O = 25, all windows; mm) as issue 11 quotes them;
+# their mean is over these six actions (basketball_signal and directing_traffic are left out here
+# because the public copy lacks their test files).
+PGBIG_3D_ALL = Published(
+    table="3d-all", method="PGBIG (CVPR 2022)", source="PGBIG's released main_cmu_3d_all results, per action",
+    labels_ms=("80", "160", "320", "400", "560", "1000"),
+    per_action=(("basketball", (9.53, 17.53, 35.32, 44.23, 59.41, 84.14)),
+                ("jumping", (13.93, 27.78, 55.80, 69.01, 91.65, 125.60)),
+                ("running", (12.69, 23.18, 38.31, 42.24, 44.98, 51.71)),
+                ("soccer", (11.09, 20.63, 39.48, 48.72, 65.41, 99.98)),
+                ("walking", (6.23, 10.34, 16.84, 19.76, 25.06, 33.93)),
+                ("washwindow", (4.63, 9.16, 20.87, 27.35, 39.70, 65.69))),
+    mean=(9.68, 18.10, 34.44, 41.89, 54.37, 76.84),
+    mean_over=("basketball", "jumping", "running", "soccer", "walking", "washwindow"),
+)
+# LTD's 8-action angle mean (its README); not comparable with a mean over fewer actions.
+LTD_ANGLES = Published(
+    table="angles-ltd8", method="LTD (ICCV 2019)", source="LTD's README, CMU angles, mean over 8 actions",
+    labels_ms=("80", "160", "320", "400"), per_action=(), mean=(0.25, 0.39, 0.68, 0.79), mean_over=ACTIONS,
+)
 
 PROTOCOL = Protocol(
     name="cmu-li",
@@ -100,6 +121,7 @@ PROTOCOL = Protocol(
         Table("3d-all", "mpjpe", "all", "PGBIG, MSR-GCN (released results)"),
     ),
     validation_tail=VALIDATION_TAIL,
+    published=(PGBIG_3D_ALL, LTD_ANGLES),
     notes=("the tables' ms labels assume 40 ms per kept frame; the files' real spacing is 16.7 ms, so "
            "'1000 ms' is 417 ms of motion",
            "LTD's README reports 80, 160, 320, 400, 1000 ms; PGBIG adds 560 ms",

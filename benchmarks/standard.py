@@ -1,0 +1,287 @@
+"""The field's standard benchmark: motionpred's models on cmu-li, beside the published rows.
+
+    python benchmarks/standard.py                       # prepare, train every recipe (60 min each), score, report
+    python benchmarks/standard.py --minutes 5 --recipes mlp-xyz --out /tmp/std.md --json /tmp/std.json
+
+Steps, each with the library's own commands (what a user would run):
+1. ``prepare --protocol cmu-li`` of ``$MOTIONPRED_DATA/cmu-expmap`` (50 observed -> 25 predicted
+   frames, every 2nd frame; validation = the end of each action's longest training file);
+2. ``train`` each recipe below for at most ``--minutes`` on this machine, seed ``--seed``; the
+   checkpoint is chosen on the validation windows, never on test windows;
+3. ``evaluate --protocol cmu-li`` of each best checkpoint: every table (3D and angles; LTD's 8
+   windows per file and PGBIG's all windows), per action, beside zero-velocity on the same windows;
+4. ``docs/standard.md`` and ``docs/standard.json``: our rows next to PGBIG's released per-action
+   3D numbers (the target: at or below them at every horizon, on the actions both have) and LTD's
+   angle mean, with the zero-velocity row and how far each model is from it.
+
+The JSON holds numbers only (no recordings, windows or weights). Runs are kept in ``--work``;
+``--reuse`` scores runs already there (same recipe, finished) instead of training them again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from motionpred import protocols
+from motionpred._io import atomic_write_text
+from motionpred.checkpoint import load_checkpoint
+from motionpred.config import Config
+from motionpred.dataset import PreparedData, is_prepared_folder, prepare_protocol
+from motionpred.evaluate import evaluate_protocol
+from motionpred.predict import Predictor
+from motionpred.train import train
+
+PROTOCOL = "cmu-li"
+MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test file
+# The recipes: the config each model is trained with (the rest are Config's defaults).
+# mlp-xyz follows siMLPe's recipe (Guo et al. 2023, its released config): positions in mm, a
+# DCT + 48 time-mixing blocks, Adam 3e-4 with weight decay 1e-4 and a cosine schedule to 1e-5,
+# batch 256, the position loss plus its velocity loss, no gradient clipping; it predicts all 25
+# frames at once rather than rolling a 10-frame model out (same model, no compounding error).
+RECIPES: dict[str, dict] = {
+    "mlp-xyz": {
+        "data": {"representation": "xyz"},
+        "model": {"name": "mlp", "params": {}},
+        "loss": {"base": "mpjpe", "match": {"vel": 1.0}},
+        "optim": {"name": "adam", "lr": 3e-4, "weight_decay": 1e-4, "schedule": "cosine", "min_lr": 1e-5,
+                  "grad_clip": 0.0},
+        "train": {"batch_size": 256, "epochs": 10_000, "patience": 10_000},
+    },
+    # the same model on joint rotations (axis-angle radians), for the angle tables; its 3D rows
+    # come from the protocol's forward kinematics of the predicted angles
+    "mlp-aa": {
+        "data": {"representation": "aa"},
+        "model": {"name": "mlp", "params": {}},
+        "loss": {"base": "l1", "match": {"vel": 1.0}},
+        "optim": {"name": "adam", "lr": 3e-4, "weight_decay": 1e-4, "schedule": "cosine", "min_lr": 1e-5,
+                  "grad_clip": 0.0},
+        "train": {"batch_size": 256, "epochs": 10_000, "patience": 10_000},
+    },
+}
+DEFAULT_RECIPES = ("mlp-xyz", "mlp-aa")
+
+
+def progress(message: str) -> None:
+    print(f"[standard {datetime.datetime.now():%H:%M:%S}] {message}", file=sys.stderr, flush=True)
+
+
+def git_commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def machine() -> dict:
+    return {"python": platform.python_version(), "torch": torch.__version__, "cpu": platform.processor() or
+            platform.machine(), "cores": os.cpu_count(), "threads": torch.get_num_threads()}
+
+
+def recipe_config(name: str, data: Path, minutes: float, seed: int, threads: int) -> Config:
+    recipe = json.loads(json.dumps(RECIPES[name]))  # a deep copy
+    recipe["data"]["path"] = str(data)
+    recipe["train"].update({"max_minutes": minutes, "seed": seed, "threads": threads, "device": "cpu"})
+    return Config.from_dict(recipe)
+
+
+def finished_run(run: Path, cfg: Config) -> bool:
+    """A run folder whose config is this recipe's and that has a best checkpoint."""
+    try:
+        saved = json.loads((run / "config.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return False
+    return (run / "best.pt").exists() and saved == cfg.to_dict()
+
+
+def train_recipe(name: str, cfg: Config, run: Path, reuse: bool) -> dict:
+    history_file = run / "metrics.jsonl"
+    if reuse and finished_run(run, cfg):
+        progress(f"{name}: reusing {run}")
+    else:
+        progress(f"{name}: training for at most {cfg.train.max_minutes:g} min into {run}")
+        train(cfg, run, progress=False)
+    history = [json.loads(line) for line in history_file.read_text(encoding="utf-8").splitlines() if line.strip()]
+    best = load_checkpoint(run / "last.pt")["train_state"]["best"]
+    return {"run": str(run), "epochs": len(history), "best_epoch": best["epoch"], "best_validation": best["val_mae"],
+            "steps": history[-1]["step"], "train_minutes": history[-1]["elapsed_s"] / 60.0,
+            "windows_per_s": float(np.median([r["windows_per_s"] for r in history])), "parameters": None}
+
+
+def compare(report: dict) -> dict | None:
+    """Our 3d-all rows against PGBIG's per action and horizon: met when ours <= theirs."""
+    table = report["tables"].get(MAIN_TABLE, {})
+    pubs = [p for p in table.get("published", []) if p.get("common_actions")]
+    if not pubs:
+        return None
+    pub = pubs[0]
+    labels = [lab for lab in pub["labels_ms"] if lab in table["mean"]]
+    rows = {}
+    for action in pub["common_actions"]:
+        ours = table["per_action"][action]["values"]
+        rows[action] = {lab: {"ours": ours[lab], "published": pub["per_action"][action][lab],
+                              "met": ours[lab] <= pub["per_action"][action][lab]} for lab in labels}
+    trained = [a for a in pub["common_actions"] if a not in report.get("missing", {}).get("train", [])]
+    means = {}
+    for title, actions in (("mean of the six", pub["common_actions"]), ("mean of the trained five", trained)):
+        means[title] = {lab: {"ours": float(np.mean([table["per_action"][a]["values"][lab] for a in actions])),
+                              "published": float(np.mean([pub["per_action"][a][lab] for a in actions]))}
+                        for lab in labels}
+        for lab in labels:
+            means[title][lab]["met"] = means[title][lab]["ours"] <= means[title][lab]["published"]
+    return {"method": pub["method"], "labels_ms": labels, "per_action": rows, "means": means,
+            "met_everywhere": all(v["met"] for r in rows.values() for v in r.values())}
+
+
+def _cell(value: float, digits: int = 2) -> str:
+    return f"{value:.{digits}f}"
+
+
+def markdown(result: dict) -> str:
+    proto = protocols.get(PROTOCOL)
+    lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
+             f"Written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}`; "
+             f"python {result['machine']['python']}, torch {result['machine']['torch']}, "
+             f"{result['machine']['cores']} cores, CPU only. Seed {result['seed']}; each model trained for at most "
+             f"{result['minutes']:g} minutes. Numbers only; the JSON beside this file holds them all.", "",
+             "## What is compared", "",
+             f"- Data: `../shared/data/cmu-expmap` prepared with `motionpred prepare --protocol cmu-li` "
+             f"({result['src_len']} observed -> {result['tgt_len']} predicted frames, every 2nd frame). "
+             f"This copy lacks the test files of {', '.join(result['missing'].get('test', []))} and every training "
+             f"file of {', '.join(result['missing'].get('train', []))}, so the comparison is per action and on the "
+             "same six actions (and on the five with training data).",
+             f"- Time labels: {result['time_labels']}.",
+             "- Main table: `3d-all`, PGBIG's released rule: every window of every test file, mean joint error over "
+             "all 38 joints (25 predicted; duplicates and static joints filled as the protocol says), per action, "
+             "then the mean over actions. PGBIG observes 10 frames; our models observe 50, so their windows start "
+             "40 frames later in each file: the predicted frames are PGBIG's from frame 50 on.",
+             f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}). "
+             "The reference CMU scripts define no validation split; which epoch PGBIG's released numbers come from "
+             "could not be checked here.", ""]
+    for name, model in result["models"].items():
+        cmp = model.get("comparison")
+        rep = model["report"]
+        t = model["train"]
+        lines += [f"## {name}", "",
+                  f"Recipe: `{json.dumps(RECIPES[name], sort_keys=True)}`. Trained {t['train_minutes']:.1f} min, "
+                  f"{t['epochs']} epochs ({t['steps']} steps, median {t['windows_per_s']:.0f} windows/s), best "
+                  f"validation epoch {t['best_epoch']}.", ""]
+        main = rep["tables"][MAIN_TABLE]
+        labels = rep["label_ms"]
+        lines += [f"### 3d-all (mm) per action", "",
+                  "| action | row | " + " | ".join(f"{lab} ms" for lab in labels) + " |",
+                  "|---|---|" + "---|" * len(labels)]
+        pub = next((p for p in main.get("published", []) if p.get("common_actions")), None)
+        for action, values in main["per_action"].items():
+            lines.append(f"| {action} | {name} | " + " | ".join(_cell(values["values"][lab]) for lab in labels) + " |")
+            zero = main["zero_velocity"]["per_action"][action]["values"]
+            lines.append(f"| | zero-velocity | " + " | ".join(_cell(zero[lab]) for lab in labels) + " |")
+            if pub and action in pub["per_action"]:
+                theirs = pub["per_action"][action]
+                lines.append(f"| | {pub['method']} | " + " | ".join(_cell(theirs[lab]) if lab in theirs else ""
+                                                                     for lab in labels) + " |")
+        lines.append(f"| mean | {name} | " + " | ".join(_cell(main["mean"][lab]) for lab in labels) + " |")
+        lines.append(f"| | zero-velocity | " + " | ".join(_cell(main["zero_velocity"]["mean"][lab]) for lab in labels)
+                     + " |")
+        lines.append("")
+        if cmp:
+            cl = cmp["labels_ms"]
+            lines += [f"### Against {cmp['method']} (target: at or below at every horizon)", "",
+                      "| actions | row | " + " | ".join(f"{lab} ms" for lab in cl) + " |", "|---|---|" + "---|" * len(cl)]
+            for title, m in cmp["means"].items():
+                lines.append(f"| {title} | {name} | " + " | ".join(_cell(m[lab]["ours"]) for lab in cl) + " |")
+                lines.append(f"| | {cmp['method']} | " + " | ".join(_cell(m[lab]["published"]) for lab in cl) + " |")
+                lines.append("| | met | " + " | ".join("yes" if m[lab]["met"] else "no" for lab in cl) + " |")
+            met = sum(v["met"] for r in cmp["per_action"].values() for v in r.values())
+            total = sum(len(r) for r in cmp["per_action"].values())
+            lines += ["", f"Per action and horizon: at or below {cmp['method']} in {met} of {total} cells; "
+                      f"target {'met' if cmp['met_everywhere'] else 'missed'}.", ""]
+        ratio = {lab: main["mean"][lab] / main["zero_velocity"]["mean"][lab] for lab in labels}
+        lines += ["Against zero-velocity on the same windows (model / zero-velocity, mean over actions): "
+                  + ", ".join(f"{lab} ms {ratio[lab]:.2f}" for lab in labels) + ".", ""]
+        lines += ["### Every table of the protocol (mean over the scored actions)", "",
+                  "| table | windows | published by | row | " + " | ".join(f"{lab} ms" for lab in labels) + " |",
+                  "|---|---|---|---|" + "---|" * len(labels)]
+        for tname, table in rep["tables"].items():
+            if "skipped" in table:
+                lines.append(f"| {tname} | {table['windows']} | {table['used_by'] or '-'} | not scored: "
+                             f"{table['skipped']} |" + " |" * len(labels))
+                continue
+            digits = 3 if table["metric"] == "euler_l2" else 2
+            lines.append(f"| {tname} ({table['unit']}) | {table['windows']} | {table['used_by'] or '-'} | {name} | "
+                         + " | ".join(_cell(table["mean"][lab], digits) for lab in labels) + " |")
+            lines.append("| | | | zero-velocity | " + " | ".join(_cell(table["zero_velocity"]["mean"][lab], digits)
+                                                           for lab in labels) + " |")
+            for p in table.get("published", []):
+                if not p.get("common_actions") and p.get("mean"):
+                    lines.append(f"| | | | {p['method']} ({len(p['mean_over'])}-action mean, not comparable) | "
+                                 + " | ".join(f"{p['mean'][lab]:g}" if lab in p["mean"] else "" for lab in labels)
+                                 + " |")
+        lines.append("")
+    lines += ["## Notes", "", *[f"- {n}" for n in proto.notes], ""]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    data_root = os.environ.get("MOTIONPRED_DATA")
+    parser.add_argument("--data", type=Path, default=Path(data_root) / "cmu-expmap" if data_root else None,
+                        help="the cmu-expmap folder (default $MOTIONPRED_DATA/cmu-expmap)")
+    parser.add_argument("--work", type=Path, default=Path("runs/standard"), help="prepared data and runs")
+    parser.add_argument("--recipes", default=",".join(DEFAULT_RECIPES), help=f"of {', '.join(RECIPES)}")
+    parser.add_argument("--minutes", type=float, default=60.0, help="training budget per model")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    parser.add_argument("--reuse", action="store_true", help="score finished runs of the same recipe in --work")
+    parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
+    parser.add_argument("--json", type=Path, default=Path("docs/standard.json"))
+    args = parser.parse_args()
+    if args.data is None or not args.data.is_dir():
+        print(f"standard: no data folder ({args.data}); set MOTIONPRED_DATA or pass --data", file=sys.stderr)
+        return 2
+    recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
+    unknown = [r for r in recipes if r not in RECIPES]
+    if unknown:
+        print(f"standard: --recipes: unknown {', '.join(unknown)}; known: {', '.join(RECIPES)}", file=sys.stderr)
+        return 2
+    prepared = args.work / "prepared-cmu-li"
+    if not is_prepared_folder(prepared) or (PreparedData(prepared).protocol or {}).get("name") != PROTOCOL:
+        progress(f"prepare --protocol {PROTOCOL} into {prepared}")
+        prepare_protocol([args.data], prepared, PROTOCOL, progress=False)
+    data = PreparedData(prepared)
+    result = {"protocol": PROTOCOL, "date": f"{datetime.date.today()}", "git": git_commit(), "machine": machine(),
+              "seed": args.seed, "minutes": args.minutes, "src_len": data.src_len, "tgt_len": data.tgt_len,
+              "missing": data.protocol["missing"], "validation": data.protocol["validation"], "models": {}}
+    for name in recipes:
+        cfg = recipe_config(name, prepared, args.minutes, args.seed, args.threads)
+        run = args.work / f"{name}-seed{args.seed}"
+        trained = train_recipe(name, cfg, run, args.reuse)
+        predictor = Predictor.from_checkpoint(run / "best.pt")
+        trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
+        progress(f"{name}: evaluate --protocol {PROTOCOL}")
+        start = time.perf_counter()
+        report = evaluate_protocol(predictor, data)
+        report["evaluate_seconds"] = time.perf_counter() - start
+        result["models"][name] = {"recipe": RECIPES[name], "train": trained, "report": report,
+                                  "comparison": compare(report)}
+        result["time_labels"] = report["time_labels"]
+    for path, text in ((args.json, json.dumps(result, indent=1) + "\n"), (args.out, markdown(result))):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, text)
+    progress(f"wrote {args.out} and {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
