@@ -1,6 +1,7 @@
 """Training throughput, FLOP efficiency and prediction latency on the CMU benchmark, in one run.
 
     python benchmarks/bench_train.py --data PREPARED_DIR [--json out.json] [--quick] [--threads 2]
+        [--shape JOINTS,SRC,TGT[,BATCH] ...]
 
 PREPARED_DIR is a folder made by ``motionpred prepare $MOTIONPRED_DATA/cmu-expmap --out DIR``
 (38 joints, 120 observed -> 24 predicted frames at 60 fps). Without --data the script prepares
@@ -40,9 +41,16 @@ What is measured (results on stdout as Markdown tables, progress on stderr, all 
    Training FLOPs = 3 x `models.flops_per_window` (forward once, backward about twice the
    forward's work: an estimate, not a count). st_attention also with ``attention_dropout=None``
    (the paper's code: dropout on the attention probabilities too, which keeps the attention off
-   PyTorch's fused CPU kernel) and with ``dropout=0.0`` (no dropout anywhere). The
-   configurations are timed in turns, one step of each per turn (`time_in_turns`), so that the
-   machine's drifting speed meets all of them alike.
+   PyTorch's fused CPU kernel) and with ``dropout=0.0`` (no dropout anywhere); mlp also through
+   its plain module (``fast_path = False``: `MLP.reference_forward`, the same function without
+   the (N, B*D) layout). Each ``--shape JOINTS,SRC,TGT[,BATCH]`` adds these rows at another
+   shape (e.g. ``25,50,25,256``: the 3D-position benchmarks' 25 joints x 3, 50 -> 25 frames, at
+   batch 256), on the same windows cut to it: of each window's SRC + TGT frames (observed then
+   predicted) the last SRC + TGT, of its joints the first JOINTS, with the matching entries of
+   the normalisation. FLOPs per window are counted by `models.flops_per_window` at every shape
+   alike; the values are real axis-angle windows either way (the speed does not depend on
+   them). The configurations are timed in turns, one step of each per turn (`time_in_turns`),
+   so that the machine's drifting speed meets all of them alike.
 4. latency of one window, batch 1, through `Predictor.predict` (eval mode, no_grad) on a
    (1, 120, 38, 3) input, in float32, under bf16 autocast, and with the weights cast to bf16 once
    (`Predictor.inference_copy`): median and 90th percentile over >= 50 calls after warm-up.
@@ -112,6 +120,7 @@ TARGET_SEQ2SEQ_SPEEDUP = 4.0  # motionpred seq2seq windows/s / fairmotion's, tea
 TARGET_ST_FLOAT32 = 60.0  # st_attention (paper size) training windows/s, float32
 TARGET_ST_BF16 = 150.0  # ... with bf16 autocast
 TARGET_ST_LATENCY_MS = 5.0  # st_attention median latency of one window
+TARGET_MLP_SHARE = 0.40  # mlp training FLOP/s over the matmul rate of its dtype, every shape
 
 
 @dataclass
@@ -216,6 +225,54 @@ class Windows:
         return (step * batch + torch.arange(batch)) % len(self.src)
 
 
+@dataclass(frozen=True)
+class Shape:
+    """A model shape of section 3: joints (x 3 axis-angle values), observed and predicted frames."""
+
+    num_joints: int
+    src_len: int
+    tgt_len: int
+    batch: int | None = None  # section 3's batch (LSTM models too); None: BATCH / LSTM_BATCH
+
+    @classmethod
+    def of(cls, data: PreparedData) -> "Shape":
+        return cls(data.num_joints, data.src_len, data.tgt_len)
+
+    def suffix(self) -> str:
+        return f" [{self.num_joints} joints, {self.src_len} -> {self.tgt_len}]"
+
+    def as_dict(self) -> dict:
+        return {"num_joints": self.num_joints, "src_len": self.src_len, "tgt_len": self.tgt_len,
+                "features": 3 * self.num_joints}
+
+
+def parse_shape(text: str) -> Shape:
+    """'JOINTS,SRC,TGT' or 'JOINTS,SRC,TGT,BATCH' -> Shape; argparse.ArgumentTypeError otherwise."""
+    parts = text.split(",")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (3, 4) or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected JOINTS,SRC,TGT[,BATCH] as positive integers, got {text!r}")
+    return Shape(*values)
+
+
+def cut_windows(windows: Windows, shape: Shape) -> Windows:
+    """The windows cut to `shape`: of each window's S + T frames the last src_len + tgt_len, of
+    its joints the first num_joints (see the module docstring)."""
+    frames = torch.cat([windows.src, windows.tgt], dim=1)  # (N, S + T, J*3)
+    length = shape.src_len + shape.tgt_len
+    width = 3 * shape.num_joints
+    if length > frames.shape[1] or width > frames.shape[2]:
+        raise MotionpredError(f"--shape {shape.num_joints},{shape.src_len},{shape.tgt_len}: the windows "
+                              f"have {frames.shape[2] // 3} joints and {frames.shape[1]} frames, "
+                              f"need {shape.num_joints} and {length}")
+    frames = frames[:, -length:, :width]  # (N, S' + T', J'*3)
+    return Windows(src=frames[:, :shape.src_len].contiguous(), tgt=frames[:, shape.src_len:].contiguous(),
+                   train_total=windows.train_total)
+
+
 def load_windows(data: PreparedData, count: int) -> Windows:
     train_set = WindowDataset(data, "train")
     if len(train_set) == 0:
@@ -292,13 +349,21 @@ def time_in_turns(steps: list[tuple[str, Callable[[int], None], int]],
 # ------------------------------------------------------------------------------------------------
 # motionpred
 
-def make_predictor(data: PreparedData, name: str, hparams: dict) -> Predictor:
+def make_predictor(data: PreparedData, name: str, hparams: dict, shape: Shape | None = None,
+                   attributes: dict | None = None) -> Predictor:
+    """The model at `shape` (default: the data's), with `attributes` set on it (e.g. mlp's
+    fast_path), and the data's normalisation of the joints it sees."""
+    shape = shape or Shape.of(data)
     torch.manual_seed(MODEL_SEED)
-    model = models.build(name, data.num_joints, representations.joint_dim("aa"), data.src_len,
-                         data.tgt_len, **hparams)
-    normalizer = representations.Normalizer(data.mean, data.std)
+    model = models.build(name, shape.num_joints, representations.joint_dim("aa"), shape.src_len,
+                         shape.tgt_len, **hparams)
+    for key, value in (attributes or {}).items():
+        setattr(model, key, value)
+    width = 3 * shape.num_joints
+    normalizer = representations.Normalizer(data.mean[:width], data.std[:width])
+    # the skeleton is the data's whole one: the training step and forward_features never read it
     return Predictor(model=model, representation="aa", normalizer=normalizer,
-                     num_joints=data.num_joints, src_len=data.src_len, tgt_len=data.tgt_len,
+                     num_joints=shape.num_joints, src_len=shape.src_len, tgt_len=shape.tgt_len,
                      fps=data.fps, skeleton=data.skeleton, name=name)
 
 
@@ -310,8 +375,8 @@ def motionpred_step_fn(data: PreparedData, predictor: Predictor, windows: Window
     model.train()
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = make_optimizer(cfg, trainable)
-    loss_fn = MotionLoss(parse_loss("mse"), data.meta["kinematics"], "aa", data.num_joints)
-    joints = data.num_joints
+    joints = predictor.num_joints
+    loss_fn = MotionLoss(parse_loss("mse"), data.meta["kinematics"], "aa", joints)
 
     def step(k: int) -> None:
         idx = windows.positions(k, batch)
@@ -451,37 +516,44 @@ def section_seq2seq(data: PreparedData, windows: Windows, budgets: Budgets) -> d
     return result
 
 
-def training_configs(selected: list[str] | None) -> list[tuple[str, str, dict]]:
-    """(row label, model name, hparams) of section 3."""
+def training_configs(selected: list[str] | None) -> list[tuple[str, str, dict, dict]]:
+    """(row label, model name, hparams, attributes set on the model) of section 3."""
     rows = []
     for name in models.names():
         if name in EXCLUDED or (selected is not None and name not in selected):
             continue
-        rows.append((name, name, {}))
+        rows.append((name, name, {}, {}))
         if name == "st_attention":
             rows.append(("st_attention (attention_dropout=None, the paper's code)", name,
-                         {"attention_dropout": None}))
-            rows.append(("st_attention (dropout=0.0)", name, {"dropout": 0.0}))
+                         {"attention_dropout": None}, {}))
+            rows.append(("st_attention (dropout=0.0)", name, {"dropout": 0.0}, {}))
+        if name == "mlp":
+            rows.append(("mlp (fast_path=False, the plain module)", name, {}, {"fast_path": False}))
     return rows
 
 
-def section_training(data: PreparedData, windows: Windows, budgets: Budgets, matmul: dict,
-                     selected: list[str] | None) -> list[dict]:
-    """Every configuration in both dtypes, timed in turns (time_in_turns)."""
+def section_training(data: PreparedData, shapes: list[tuple[Shape, Windows]], budgets: Budgets,
+                     matmul: dict, selected: list[str] | None) -> list[dict]:
+    """Every configuration in both dtypes at every shape (the data's first), timed in turns
+    (time_in_turns)."""
     configs = []  # (row, step); the row is completed with the timing
-    for label, name, hparams in training_configs(selected):
-        batch = LSTM_BATCH if name in LSTM_MODELS else BATCH
-        flops = models.flops_per_window(make_predictor(data, name, hparams).model)
-        for dtype, bf16 in (("float32", False), ("bfloat16", True)):
-            predictor = make_predictor(data, name, hparams)
-            if not any(p.requires_grad for p in predictor.model.parameters()):
-                progress(f"  {label}: no trainable parameters, left out")
-                break
-            step = motionpred_step_fn(data, predictor, windows, batch, 0.0, bf16)
-            configs.append(({"model": label, "name": name, "hparams": hparams, "dtype": dtype,
-                             "forward_flops_per_window": flops,
-                             "train_flops_per_window": TRAIN_FLOP_FACTOR * flops},
-                            (f"{label}, {dtype}", step, batch)))
+    for index, (shape, windows) in enumerate(shapes):
+        for label, name, hparams, attributes in training_configs(selected):
+            if index > 0:  # the data's own shape keeps the plain labels
+                label += shape.suffix()
+            batch = shape.batch or (LSTM_BATCH if name in LSTM_MODELS else BATCH)
+            flops = models.flops_per_window(make_predictor(data, name, hparams, shape, attributes).model)
+            for dtype, bf16 in (("float32", False), ("bfloat16", True)):
+                predictor = make_predictor(data, name, hparams, shape, attributes)
+                if not any(p.requires_grad for p in predictor.model.parameters()):
+                    progress(f"  {label}: no trainable parameters, left out")
+                    break
+                step = motionpred_step_fn(data, predictor, windows, batch, 0.0, bf16)
+                configs.append(({"model": label, "name": name, "hparams": hparams,
+                                 "attributes": attributes, "shape": shape.as_dict(), "dtype": dtype,
+                                 "forward_flops_per_window": flops,
+                                 "train_flops_per_window": TRAIN_FLOP_FACTOR * flops},
+                                (f"{label}, {dtype}", step, batch)))
     timings = time_in_turns([timed for _, timed in configs], budgets.models)
     rows = []
     for (row, _), timing in zip(configs, timings):
@@ -537,6 +609,13 @@ def targets(seq2seq: dict | None, training: list[dict] | None, latency: list[dic
                 return r["windows_per_s"]
         return None
 
+    def mlp_shares() -> list[dict]:
+        return [row(f"{r['model']} training, {r['dtype']}: share of its dtype's matmul rate",
+                    f">= {100 * TARGET_MLP_SHARE:g}%",
+                    None if r["share_of_matmul"] is None else 100 * r["share_of_matmul"],
+                    lambda v: v >= 100 * TARGET_MLP_SHARE, "%")
+                for r in training or [] if r["name"] == "mlp" and not r.get("attributes")]
+
     speedup = (seq2seq or {}).get("speedup", {}).get(f"{fairmotion_first_epoch_ratio():g}")
     def st_latency(dtype: str) -> float | None:
         return next((r["median_ms"] for r in latency or []
@@ -556,6 +635,7 @@ def targets(seq2seq: dict | None, training: list[dict] | None, latency: list[dic
         row("st_attention latency, one window (median), bf16 weights (Predictor.inference_copy)",
             f"<= {TARGET_ST_LATENCY_MS:g} ms", st_latency("bfloat16 weights"),
             lambda v: v <= TARGET_ST_LATENCY_MS, "ms"),
+        *mlp_shares(),
     ]
 
 
@@ -608,7 +688,7 @@ def report(result: dict) -> str:
         out += ["## Prediction latency (one window, batch 1, eval, no_grad)", "",
                 markdown_table(["model", "dtype", "calls", "median ms", "p90 ms"], rows), ""]
     rows = [[t["target"], t["wanted"], "-" if t["measured"] is None
-             else f"{t['measured']:.2f}{t['unit'] if t['unit'] == 'x' else ' ' + t['unit']}",
+             else f"{t['measured']:.2f}{t['unit'] if t['unit'] in ('x', '%') else ' ' + t['unit']}",
              {True: "yes", False: "no", None: "n/a"}[t["met"]]] for t in result["targets"]]
     out += ["## Targets", "", markdown_table(["target", "wanted", "measured", "met"], rows)]
     return "\n".join(out)
@@ -627,6 +707,10 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true",
                         help="1 warm-up + 2 steps everywhere: checks that it runs, numbers not representative")
     parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
+    parser.add_argument("--shape", type=parse_shape, action="append", default=[],
+                        metavar="JOINTS,SRC,TGT[,BATCH]",
+                        help="also train at this shape (repeatable), on the windows cut to it; "
+                        "e.g. 25,50,25,256 (see the module docstring)")
     parser.add_argument("--only", default=",".join(SECTIONS),
                         help=f"comma-separated sections to run (of {', '.join(SECTIONS)})")
     parser.add_argument("--models", help="comma-separated models for the training and latency "
@@ -656,6 +740,7 @@ def main() -> int:
         try:
             data = PreparedData(folder)
             windows = load_windows(data, NUM_WINDOWS)
+            shapes = [(Shape.of(data), windows)] + [(s, cut_windows(windows, s)) for s in args.shape]
         except MotionpredError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
@@ -673,6 +758,7 @@ def main() -> int:
                      "fps": data.fps, "train_windows": windows.train_total, "windows": len(windows.src),
                      "window_seed": WINDOW_SEED},
             "settings": {"quick": args.quick, "sections": sections, "models": selected,
+                         "extra_shapes": [{**s.as_dict(), "batch": s.batch} for s in args.shape],
                          "model_steps": asdict(budgets.models),
                          "fairmotion_steps": asdict(budgets.fairmotion),
                          "fairmotion_half_steps": (None if budgets.fairmotion_half is None
@@ -692,7 +778,7 @@ def main() -> int:
             result["seq2seq"] = section_seq2seq(data, windows, budgets)
         if "training" in sections:
             progress("training throughput")
-            result["training"] = section_training(data, windows, budgets, matmul, selected)
+            result["training"] = section_training(data, shapes, budgets, matmul, selected)
         if "latency" in sections:
             progress("prediction latency")
             result["latency"] = section_latency(data, windows, budgets, selected)
