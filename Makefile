@@ -4,11 +4,11 @@
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
-PREPARED ?= prepared/cmu60
+PREPARED ?= prepared/cmu-li
 # Each demo trains into a new run folder: nothing of an earlier demo (or of yours) is deleted.
 DEMO_STAMP := $(shell date +%Y%m%d-%H%M%S)
-RUN ?= runs/demo-st_attention-$(DEMO_STAMP)
-# The demo's training budget in minutes (2 CPU cores: about 2 epochs of the paper's model).
+RUN ?= runs/demo-mlp-xyz-$(DEMO_STAMP)
+# The demo's training budget in minutes (the whole demo takes about 2 more here).
 MINUTES ?= 8
 
 .PHONY: demo test venv clean
@@ -26,17 +26,15 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q --no-deps fairmotion==0.0.4
 	touch $@
 
-# The main job: get the CMU benchmark, prepare it (cmu60 protocol), train the paper's spatio-temporal
-# attention model with the outlier loss (and the residual repair, without which it does not beat
-# zero-velocity at this budget; see README), and print the test table beside zero-velocity.
+# The main job: get the CMU benchmark, prepare it as the field scores it (the cmu-li protocol: LTD's
+# and PGBIG's windows, 50 -> 25 frames), train the siMLPe-style model on 3D joint positions for
+# $(MINUTES) minutes, and print every table of the protocol beside zero-velocity and PGBIG's rows.
 demo: venv
 	@set -e; dir=$$($(PY) -m motionpred download cmu); \
-	$(PY) -m motionpred prepare "$$dir" --out $(PREPARED); \
-	$(PY) -m motionpred info $(PREPARED); \
-	$(PY) -m motionpred train --data $(PREPARED) --model st_attention --set model.residual=true \
-		--loss mse+outlier:vel=0.1,acc=0.1 --set data.train_stride=2 --max-minutes $(MINUTES) --epochs 100 \
+	$(PY) -m motionpred prepare "$$dir" --protocol cmu-li --out $(PREPARED) -q; \
+	$(PY) -m motionpred train --data $(PREPARED) --config configs/cmu-li-mlp-xyz.json --max-minutes $(MINUTES) \
 		--out $(RUN); \
-	$(PY) -m motionpred evaluate $(RUN) --data $(PREPARED) --split test --baseline --json $(RUN)/test.json
+	$(PY) -m motionpred evaluate $(RUN) --data $(PREPARED) --protocol cmu-li --json $(RUN)/test.json -q
 
 test: venv
 	$(PY) -m pytest -q

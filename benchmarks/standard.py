@@ -44,31 +44,17 @@ from motionpred.train import train
 
 PROTOCOL = "cmu-li"
 MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test file
-# The recipes: the config each model is trained with (the rest are Config's defaults).
+# The recipes: the config files each model is trained with (configs/cmu-li-NAME.json; the rest
+# are Config's defaults), the same files `make demo` and the README use.
 # mlp-xyz follows siMLPe's recipe (Guo et al. 2023, its released config): positions in mm, a
 # DCT + 48 time-mixing blocks, Adam 3e-4 with weight decay 1e-4 and a cosine schedule to 1e-5,
 # batch 256, the position loss plus its velocity loss, no gradient clipping; it predicts all 25
 # frames at once rather than rolling a 10-frame model out (same model, no compounding error).
-RECIPES: dict[str, dict] = {
-    "mlp-xyz": {
-        "data": {"representation": "xyz"},
-        "model": {"name": "mlp", "params": {}},
-        "loss": {"base": "mpjpe", "match": {"vel": 1.0}},
-        "optim": {"name": "adam", "lr": 3e-4, "weight_decay": 1e-4, "schedule": "cosine", "min_lr": 1e-5,
-                  "grad_clip": 0.0},
-        "train": {"batch_size": 256, "epochs": 10_000, "patience": 10_000},
-    },
-    # the same model on joint rotations (axis-angle radians), for the angle tables; its 3D rows
-    # come from the protocol's forward kinematics of the predicted angles
-    "mlp-aa": {
-        "data": {"representation": "aa"},
-        "model": {"name": "mlp", "params": {}},
-        "loss": {"base": "l1", "match": {"vel": 1.0}},
-        "optim": {"name": "adam", "lr": 3e-4, "weight_decay": 1e-4, "schedule": "cosine", "min_lr": 1e-5,
-                  "grad_clip": 0.0},
-        "train": {"batch_size": 256, "epochs": 10_000, "patience": 10_000},
-    },
-}
+# mlp-aa is the same model on joint rotations (axis-angle radians), for the angle tables; its 3D
+# rows come from the protocol's forward kinematics of the predicted angles.
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+RECIPES: dict[str, dict] = {path.stem.removeprefix("cmu-li-"): json.loads(path.read_text(encoding="utf-8"))
+                            for path in sorted(CONFIGS.glob("cmu-li-*.json"))}
 DEFAULT_RECIPES = ("mlp-xyz", "mlp-aa")
 
 

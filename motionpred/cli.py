@@ -291,15 +291,21 @@ def _load_predictor(run: str | None, model: str | None, data, device: str):
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import json
-
-    from motionpred._io import atomic_write_text
     from motionpred.dataset import PreparedData
-    from motionpred.evaluate import evaluate, parse_horizons, parse_joints
 
     data = PreparedData(args.data)
     if args.protocol:
         return _evaluate_protocol(args, data)
+    return _evaluate_split(args, data)
+
+
+def _evaluate_split(args: argparse.Namespace, data, protocol: str | None = None) -> int:
+    """fairmotion's report (MAE, geodesic, MPJPE, plausibility) on one split; the cmu60 protocol's."""
+    import json
+
+    from motionpred._io import atomic_write_text
+    from motionpred.evaluate import evaluate, parse_horizons, parse_joints
+
     args.split = args.split or "test"
     if data.protocol:
         logging.getLogger("motionpred").info("%s is a %s folder: `evaluate --protocol %s` reports the benchmark's tables", data.root,
@@ -316,6 +322,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.baseline and not (args.model == "zero_velocity" and not args.runs):
         reports.append(evaluate(_load_predictor(None, "zero_velocity", data, args.device), data, args.split,
                                 horizons, joints))
+    if protocol:
+        for report in reports:
+            report["protocol"] = protocol
     print_report(reports)
     if args.json:
         atomic_write_text(args.json, json.dumps(reports[0] if len(reports) == 1 else reports, indent=1) + "\n")
@@ -331,6 +340,8 @@ def _evaluate_protocol(args: argparse.Namespace, data) -> int:
 
     protocol = protocols.get(args.protocol)
     found = (data.protocol or {}).get("name")
+    if protocol.name == "cmu60" and found is None:
+        return _evaluate_split(args, data, protocol="cmu60")  # the default prepare's folder and report
     if found != protocol.name:
         raise MotionpredError(f"--data {data.root}: " + (f"prepared for the {found} protocol, not {protocol.name}"
                               if found else "not a protocol folder") + f"; prepare it with `motionpred prepare "

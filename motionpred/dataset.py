@@ -663,8 +663,12 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
             continue
         if motion.num_joints < joints_needed or (protocol.file_format == "expmap" and
                                                  motion.num_joints != joints_needed):
-            raise MotionFileError(path, f"{motion.num_joints} joints, but the {name} protocol reads files of "
-                                  f"{joints_needed} joints ({protocol.data})")
+            if protocol.file_format == "expmap":
+                found = f"{3 + 3 * motion.num_joints} columns ({motion.num_joints} joints)"
+                wanted = f"{3 + 3 * joints_needed} columns ({joints_needed} joints)"
+            else:
+                found, wanted = f"{motion.num_joints} joints", f"at least {joints_needed} joints"
+            raise MotionFileError(path, f"{found}, but the {name} protocol reads files of {wanted}")
         if skeleton is None:
             skeleton = motion.skeleton
         step = protocol.frame_step_for(motion.fps)
@@ -796,6 +800,13 @@ def _missing_actions(protocol: protocols.Protocol, clips: list[dict]) -> dict[st
     missing = {}
     for split in ("train", "test"):
         have = {c["action"] for c in clips if c["file_split"] == split}
+        if split == "test" and any(c["subaction"] is not None for c in clips):
+            # H3.6M's rules draw from both S5 subactions: an action lacking one has no test window
+            subs: dict[str, set] = {}
+            for c in clips:
+                if c["file_split"] == "test":
+                    subs.setdefault(c["action"], set()).add(c["subaction"])
+            have = {a for a, s in subs.items() if s >= set(protocol_windows.SUBACTIONS)}
         missing[split] = [a for a in protocol.actions if a not in have]
     return missing
 

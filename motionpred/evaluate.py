@@ -372,6 +372,7 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
                 entry["zero_velocity"] = {"mean": zero["mean"], "per_action": zero["per_action"]}
             entry["published"] = [_published_beside(pub, entry) for pub in protocol.published if pub.table == t.name]
             tables[t.name] = entry
+    tables = {t.name: tables[t.name] for t in protocol.tables}  # in the protocol's order
     meta = data.protocol
     return {
         "protocol": protocol.name, "model": predictor.name, "representation": predictor.representation,

@@ -404,10 +404,6 @@ def test_h36m_action_without_both_s5_subactions_is_not_scored(h36m):
         assert not smoking & {int(c) for c, _ in h36m.protocol_windows(rule)}, rule
 
 
-@pytest.mark.xfail(strict=True, reason="dataset._missing_actions lists an action as missing from the test "
-                   "split only when it has no test file at all; an h36m action whose S5 lacks one subaction "
-                   "has no window in any rule (the rules draw from both) but is not named in "
-                   "meta.json protocol.missing['test'], so evaluate's 'missing' line omits it")
 def test_h36m_action_without_both_s5_subactions_is_named_missing(h36m):
     assert "smoking" in h36m.protocol["missing"]["test"]
 
