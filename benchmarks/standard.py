@@ -47,8 +47,9 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # The recipes: the config files each model is trained with (configs/cmu-li-NAME.json; the rest
 # are Config's defaults), the same files `make demo` and the README use.
 # mlp-xyz follows siMLPe's recipe (Guo et al. 2023, its released config): positions in mm, a
-# DCT + 48 time-mixing blocks, Adam 3e-4 with weight decay 1e-4 and a cosine schedule to 1e-5,
-# batch 256, the position loss plus its velocity loss, no gradient clipping; it predicts all 25
+# DCT + 48 time-mixing blocks, Adam with weight decay 1e-4 and a cosine schedule to 1e-5,
+# the position loss plus its velocity loss, no gradient clipping, but lr 1e-3 and batch 128 (more
+# steps in the CPU budget; siMLPe: 3e-4, batch 256, 35k+ steps); it predicts all 25
 # frames at once rather than rolling a 10-frame model out (same model, no compounding error).
 # mlp-aa is the same model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
@@ -139,8 +140,8 @@ def markdown(result: dict) -> str:
     lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
              f"Written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}`; "
              f"python {result['machine']['python']}, torch {result['machine']['torch']}, "
-             f"{result['machine']['cores']} cores, CPU only. Seed {result['seed']}; each model trained for at most "
-             f"{result['minutes']:g} minutes. Numbers only; the JSON beside this file holds them all.", "",
+             f"{result['machine']['cores']} cores, CPU only. Seed {result['seed']}; training budgets (minutes): "
+             f"{', '.join(f'{k} {v:g}' for k, v in result['minutes'].items())}. Numbers only; the JSON beside this file holds them all.", "",
              "## What is compared", "",
              f"- Data: `../shared/data/cmu-expmap` prepared with `motionpred prepare --protocol cmu-li` "
              f"({result['src_len']} observed -> {result['tgt_len']} predicted frames, every 2nd frame). "
@@ -226,7 +227,8 @@ def main() -> int:
                         help="the cmu-expmap folder (default $MOTIONPRED_DATA/cmu-expmap)")
     parser.add_argument("--work", type=Path, default=Path("runs/standard"), help="prepared data and runs")
     parser.add_argument("--recipes", default=",".join(DEFAULT_RECIPES), help=f"of {', '.join(RECIPES)}")
-    parser.add_argument("--minutes", type=float, default=60.0, help="training budget per model")
+    parser.add_argument("--minutes", default="60", help="training budget per model: minutes, or NAME=MINUTES,... "
+                        "per recipe (e.g. mlp-xyz=60,mlp-aa=30)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--reuse", action="store_true", help="score finished runs of the same recipe in --work")
@@ -237,6 +239,15 @@ def main() -> int:
         print(f"standard: no data folder ({args.data}); set MOTIONPRED_DATA or pass --data", file=sys.stderr)
         return 2
     recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
+    try:
+        minutes = ({r: float(args.minutes) for r in recipes} if "=" not in args.minutes else
+                   {k.strip(): float(v) for k, v in (item.split("=") for item in args.minutes.split(","))})
+    except ValueError:
+        print(f"standard: --minutes: expected a number or NAME=MINUTES,..., got {args.minutes!r}", file=sys.stderr)
+        return 2
+    if set(recipes) - set(minutes):
+        print(f"standard: --minutes: no budget for {', '.join(sorted(set(recipes) - set(minutes)))}", file=sys.stderr)
+        return 2
     unknown = [r for r in recipes if r not in RECIPES]
     if unknown:
         print(f"standard: --recipes: unknown {', '.join(unknown)}; known: {', '.join(RECIPES)}", file=sys.stderr)
@@ -247,10 +258,10 @@ def main() -> int:
         prepare_protocol([args.data], prepared, PROTOCOL, progress=False)
     data = PreparedData(prepared)
     result = {"protocol": PROTOCOL, "date": f"{datetime.date.today()}", "git": git_commit(), "machine": machine(),
-              "seed": args.seed, "minutes": args.minutes, "src_len": data.src_len, "tgt_len": data.tgt_len,
+              "seed": args.seed, "minutes": minutes, "src_len": data.src_len, "tgt_len": data.tgt_len,
               "missing": data.protocol["missing"], "validation": data.protocol["validation"], "models": {}}
     for name in recipes:
-        cfg = recipe_config(name, prepared, args.minutes, args.seed, args.threads)
+        cfg = recipe_config(name, prepared, minutes[name], args.seed, args.threads)
         run = args.work / f"{name}-seed{args.seed}"
         trained = train_recipe(name, cfg, run, args.reuse)
         predictor = Predictor.from_checkpoint(run / "best.pt")

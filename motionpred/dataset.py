@@ -910,6 +910,18 @@ class PreparedData:
                                   "by `motionpred prepare --protocol cmu-li|h36m|amass`")
         return list(self.protocol["xyz_joints"])
 
+    def position_kinematics(self) -> dict:
+        """The velocity/acceleration statistics of the xyz joints' positions, as `meta["kinematics"]`
+        holds them for rotations: {"xyz": {"velocity": {"mean", "std", "percentiles"}, ...}}."""
+        joints = self.xyz_joints
+        stats = self.meta["position_kinematics"]
+        out = {k: v for k, v in stats.items() if k != kinematics.POSITION_KINEMATICS}
+        out[kinematics.POSITION_KINEMATICS] = {
+            quantity: {"mean": np.asarray(s["mean"])[joints].tolist(), "std": np.asarray(s["std"])[joints].tolist(),
+                       "percentiles": np.asarray(s["percentiles"])[:, joints].tolist(), "count": s["count"]}
+            for quantity, s in stats[kinematics.POSITION_KINEMATICS].items()}
+        return out
+
     def protocol_windows(self, rule: str) -> np.ndarray:
         """(N, 2) (clip index, start) of the test windows of window rule `rule`."""
         rules = (self.protocol or {}).get("windows", {})

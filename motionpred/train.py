@@ -316,7 +316,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
     predictor = Predictor(model=model, representation=rep, normalizer=normalizer, num_joints=num_joints,
                           src_len=data.src_len, tgt_len=data.tgt_len, fps=data.fps, skeleton=data.skeleton,
                           name=cfg.model.name).to(device)
-    kinematic_stats = data.meta["position_kinematics"] if positions else data.meta["kinematics"]
+    kinematic_stats = data.position_kinematics() if positions else data.meta["kinematics"]
     loss_fn = MotionLoss(cfg.loss, kinematic_stats, rep, num_joints).to(device)
     source = window_source(rep)
 
@@ -426,7 +426,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
                     if cfg.optim.grad_clip > 0:
                         torch.nn.utils.clip_grad_norm_(trainable, cfg.optim.grad_clip)  # before the step
                     optimizer.step()
-                    scheduler.step()
+                    if cfg.optim.schedule != "cosine":  # the cosine lr is set before each step (above)
+                        scheduler.step()
                 state["step"] += 1
                 for k, v in parts.items():  # kept on the device: no synchronisation per batch
                     sums[k] = sums.get(k, 0.0) + v.detach() * src.shape[0]

@@ -1,0 +1,119 @@
+"""The 3D joint-position path: the xyz representation, its losses and kinematic terms, the cosine
+schedule, and training and selecting a position model on a protocol folder (synthetic H3.6M)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from motionpred import kinematics, losses, representations
+from motionpred.config import Config
+from motionpred.dataset import PreparedData, WindowDataset, prepare_protocol
+from motionpred.errors import MotionpredError
+from motionpred.evaluate import validation_mpjpe, zero_velocity_predictor
+from motionpred.train import cosine_lr, fit_normalizer, train
+from synthetic import write_h36m_layout
+
+
+@pytest.fixture(scope="module")
+def h36m(tmp_path_factory) -> PreparedData:
+    root = tmp_path_factory.mktemp("h36m")
+    write_h36m_layout(root / "src", rows=400, actions=("walking", "eating"))
+    prepare_protocol([root / "src"], root / "prepared", "h36m", progress=False)
+    return PreparedData(root / "prepared")
+
+
+def test_xyz_encodes_and_decodes_positions_unchanged():
+    x = torch.randn(2, 5, 22, 3, dtype=torch.float64)
+    feats = representations.encode(x, "xyz")
+    assert feats.shape == (2, 5, 66)
+    assert torch.equal(representations.decode(feats, "xyz", 22), x)
+    assert not representations.is_rotation("xyz") and representations.is_rotation("6d")
+    with pytest.raises(MotionpredError, match="positions, not rotations"):
+        representations.decode_rotmat(feats, "xyz", 22)
+
+
+def test_mpjpe_and_match_losses_are_zero_at_the_ground_truth_and_agree_with_numpy():
+    rng = np.random.default_rng(0)
+    pred, tgt, src = (torch.from_numpy(rng.normal(size=s)) for s in ((3, 4, 6), (3, 4, 6), (3, 5, 6)))
+    loss = losses.MotionLoss(losses.parse_loss("mpjpe+match:vel=1,acc=0.5"), {}, "xyz", 2)
+    total, parts = loss(tgt, tgt, src)
+    assert float(total) == 0.0
+    total, parts = loss(pred, tgt, src)
+    p, t, s = (x.numpy().reshape(x.shape[0], x.shape[1], 2, 3) for x in (pred, tgt, src))
+    assert float(parts["mpjpe"]) == pytest.approx(np.linalg.norm(p - t, axis=-1).mean())
+    # with jump (the default) the velocity includes the step from the last observed frame
+    seq_p, seq_t = np.concatenate([s[:, -1:], p], 1), np.concatenate([s[:, -1:], t], 1)
+    vel = np.linalg.norm(np.diff(seq_p, axis=1) - np.diff(seq_t, axis=1), axis=-1).mean()
+    assert float(parts["match.velocity"]) == pytest.approx(vel)
+    seq_p, seq_t = np.concatenate([s[:, -2:], p], 1), np.concatenate([s[:, -2:], t], 1)
+    acc = np.linalg.norm(np.diff(seq_p, 2, axis=1) - np.diff(seq_t, 2, axis=1), axis=-1).mean()
+    assert float(parts["match.acceleration"]) == pytest.approx(0.5 * acc)
+
+
+def test_kinematic_terms_of_a_position_model_use_position_statistics(h36m):
+    stats = h36m.meta["position_kinematics"]
+    joints = h36m.xyz_joints
+    assert np.asarray(stats["xyz"]["velocity"]["std"]).shape == (32, 3)  # every FK joint
+    # the terms see the model's joints: statistics of those joints only
+    sub = h36m.position_kinematics()
+    assert np.array_equal(np.asarray(sub["xyz"]["velocity"]["std"]), np.asarray(stats["xyz"]["velocity"]["std"])[joints])
+    loss = losses.MotionLoss(losses.parse_loss("mpjpe+outlier:vel=1,acc=1+deviation:vel=1,k=1.5"), sub, "xyz",
+                             len(joints))
+    assert all(term.kin == kinematics.POSITION_KINEMATICS for _, _, _, term in loss.terms)
+    dset = WindowDataset(h36m, "train", stride=50, source="positions")
+    src, tgt = dset.batch(np.arange(len(dset)))
+    _, parts = loss(tgt.double(), tgt.double(), src.double())
+    # the training data lies inside its own percentile bands almost everywhere
+    assert float(parts["outlier.velocity"]) < 1e-2 * float(np.mean(np.square(sub["xyz"]["velocity"]["std"])))
+    noisy = tgt.double() + 100.0 * torch.randn_like(tgt.double())
+    _, noisy_parts = loss(noisy, tgt.double(), src.double())
+    assert float(noisy_parts["outlier.velocity"]) > 5 * float(parts["outlier.velocity"]) + 1e-9
+    with pytest.raises(MotionpredError, match="kin=rot is for rotations"):
+        losses.MotionLoss(losses.parse_loss("mpjpe+outlier:vel=1,kin=rot"), sub, "xyz", len(joints))
+
+
+def test_positions_windows_are_the_protocol_joints_of_positions_npy(h36m):
+    dset = WindowDataset(h36m, "validation", source="positions")
+    src, tgt = dset[0]
+    clip, start = dset.index[0]
+    first = h36m.clips[clip]["start"] + start
+    expected = np.asarray(h36m.positions)[first:first + h36m.src_len, h36m.xyz_joints].reshape(h36m.src_len, -1)
+    np.testing.assert_array_equal(src.numpy(), expected)
+    assert tgt.shape == (h36m.tgt_len, 3 * len(h36m.xyz_joints))
+    norm = fit_normalizer(h36m, "xyz", seed=0)
+    assert norm.mean.shape == (3 * len(h36m.xyz_joints),)
+
+
+def test_cosine_schedule_runs_from_lr_to_min_lr():
+    assert cosine_lr(1e-3, 1e-5, 0.0) == pytest.approx(1e-3)
+    assert cosine_lr(1e-3, 1e-5, 0.5) == pytest.approx((1e-3 + 1e-5) / 2)
+    assert cosine_lr(1e-3, 1e-5, 1.0) == pytest.approx(1e-5)
+    assert cosine_lr(1e-3, 1e-5, 7.0) == pytest.approx(1e-5)  # past the end: held at min_lr
+
+
+def test_a_position_model_trains_selects_on_validation_mpjpe_and_beats_nothing_at_first(h36m, tmp_path):
+    cfg = Config.from_dict({
+        "data": {"path": str(h36m.root), "representation": "xyz", "train_stride": 5},
+        "model": {"name": "mlp", "params": {"num_blocks": 2}},
+        "loss": {"base": "mpjpe", "match": {"vel": 1.0}, "outlier": {"vel": 0.1}},
+        "optim": {"lr": 1e-3, "schedule": "cosine", "min_lr": 1e-5},
+        "train": {"epochs": 3, "batch_size": 64, "tensorboard": False, "seed": 1}})
+    result = train(cfg, tmp_path / "run", progress=False)
+    assert result.metric == "MPJPE" and result.score_key == "mean"
+    history = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in history] == [1, 2, 3]
+    # the recorded lr is the cosine's after each epoch: decreasing to min_lr at the end
+    lrs = [r["lr"] for r in history]
+    assert lrs == sorted(lrs, reverse=True) and lrs[-1] < 0.1 * lrs[0]
+    best = min(history, key=lambda r: r["val_mpjpe"]["mean"])
+    assert result.best_mae == best["val_mpjpe"]
+    # zero-velocity through the same validation function: the mlp starts as zero-velocity
+    val = WindowDataset(h36m, "validation", source="positions")
+    zero = validation_mpjpe(zero_velocity_predictor(h36m, "xyz"), val, h36m)
+    assert result.baseline_mae == pytest.approx(zero)
+    assert math.isfinite(result.best_mae["mean"])
