@@ -32,7 +32,7 @@ $(VENV)/.installed: pyproject.toml
 demo: venv
 	@set -e; dir=$$($(PY) -m motionpred download cmu); \
 	$(PY) -m motionpred prepare "$$dir" --protocol cmu-li --out $(PREPARED) -q; \
-	$(PY) -m motionpred train --data $(PREPARED) --config configs/cmu-li-mlp-xyz.json --max-minutes $(MINUTES) \
+	$(PY) -m motionpred train --data $(PREPARED) --config configs/mlp-xyz.json --max-minutes $(MINUTES) \
 		--out $(RUN); \
 	$(PY) -m motionpred evaluate $(RUN) --data $(PREPARED) --protocol cmu-li --json $(RUN)/test.json -q
 

@@ -44,7 +44,7 @@ from motionpred.train import train
 
 PROTOCOL = "cmu-li"
 MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test file
-# The recipes: the config files each model is trained with (configs/cmu-li-NAME.json; the rest
+# The recipes: the config files each model is trained with (configs/NAME.json; the rest
 # are Config's defaults), the same files `make demo` and the README use.
 # mlp-xyz follows siMLPe's recipe (Guo et al. 2023, its released config): positions in mm, a
 # DCT + 48 time-mixing blocks, Adam with weight decay 1e-4 and a cosine schedule to 1e-5,
@@ -54,8 +54,8 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # mlp-aa is the same model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-RECIPES: dict[str, dict] = {path.stem.removeprefix("cmu-li-"): json.loads(path.read_text(encoding="utf-8"))
-                            for path in sorted(CONFIGS.glob("cmu-li-*.json"))}
+RECIPES: dict[str, dict] = {path.stem: json.loads(path.read_text(encoding="utf-8"))
+                            for path in sorted(CONFIGS.glob("*.json"))}
 DEFAULT_RECIPES = ("mlp-xyz", "mlp-aa")
 
 

@@ -67,11 +67,10 @@ class Predictor:
         """A copy for prediction only, with the model's weights cast to `dtype` once.
 
         Unlike bf16 autocast, which casts the float32 weights again on every call, this keeps
-        bf16 weights and activations throughout (normalisation stays float32). On the 2-core
-        development CPU, st_attention at batch 1 through `predict` took 4.9 ms this way against
-        6.4 ms under autocast and 8.3 ms in float32 in one benchmark run (runs vary by up to
-        ~30 %), and the demo model's test MAE moved by at most 0.004 (docs/benchmarks.md). Not for training. The copy has its own normaliser, so
-        moving it to another device leaves this predictor where it is."""
+        bf16 weights and activations throughout (normalisation stays float32): on CPUs with
+        bf16 instructions it predicts faster than autocast or float32, at a small cost in
+        accuracy (both measured in docs/benchmarks.md, "Prediction latency"). Not for training. The copy has
+        its own normaliser, so moving it to another device leaves this predictor where it is."""
         model = copy.deepcopy(self.model).to(dtype).eval()
         return replace(self, model=model, normalizer=copy.copy(self.normalizer))
 

@@ -341,9 +341,9 @@ def euler_to_quat_np(euler: np.ndarray, order: str) -> np.ndarray:
     `order` has n letters (any n >= 1, repeated axes allowed, as BVH channel lists are): upper case
     is intrinsic, R = R_1 @ R_2 @ ... @ R_n; lower case is extrinsic (fixed axes, as ASF/AMC),
     R = R_n @ ... @ R_1. For three different axes this is scipy's ``Rotation.from_euler(order,
-    euler)``. Composed as quaternion products in numpy: scipy 1.17 spends ~80 ms in from_euler on
-    one CMU file (85k rotations), this a few ms, and from_euler refuses one- and two-axis
-    sequences and repeats other than the proper Euler ones.
+    euler)``. Composed as quaternion products in numpy: an order of magnitude faster than
+    scipy's from_euler on a BVH file's rotations (benchmarks/bench_bvh.py), and from_euler
+    refuses one- and two-axis sequences and repeats other than the proper Euler ones.
     """
     euler = np.asarray(euler, dtype=np.float64)
     axes, intrinsic = _parse_sequence(order)
