@@ -121,10 +121,15 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"joints: {len(skel)} ({', '.join(skel.names[:6])}{', ...' if len(skel) > 6 else ''})   "
           f"units: {skel.units or 'unknown'}   root translation: {'yes' if meta['has_translation'] else 'no'}")
     tw = meta["train_windows"]
-    print(f"training windows (stride 1): {tw['stride1_kept']} kept, {tw['dropped_jump']} dropped by the "
-          f"{meta['max_jump']} rad jump filter")
+    if data.protocol:
+        print(f"training windows (stride 1): {tw['stride1_kept']} (the {data.protocol['name']} protocol drops none)")
+    else:
+        print(f"training windows (stride 1): {tw['stride1_kept']} kept, {tw['dropped_jump']} dropped by the "
+              f"{meta['max_jump']} rad jump filter")
     print()
     _print_summary(data.summary_rows())
+    if data.protocol:
+        _print_protocol_folder(data.root)
     _print_skipped(meta["provenance"]["skipped"])
     return 0
 

@@ -384,6 +384,11 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
                            f"; in these files a frame is {protocol.real_ms_per_frame:.1f} ms, so the "
                            f"{labels[-1]} ms column is {real[-1]:.0f} ms of motion")),
         "aggregation": "windows pooled" if protocol.pooled else "mean over actions of the per-action means",
+        "decimation": protocol.decimation,
+        "joints_3d": {"predicted": list(scorer.fill.used), "from_ground_truth": list(scorer.fill.gt_copied),
+                      "duplicates": dict(zip(map(str, scorer.fill.duplicate_targets), scorer.fill.duplicate_sources)),
+                      "scored": list(scorer.fill.scored)},
+        "angle_channels": scorer.angle_channels,
         "missing": meta.get("missing", {}), "validation": meta.get("validation"),
         "tables": tables,
     }
