@@ -351,9 +351,10 @@ class _TimeMixStack(torch.autograd.Function):
     With the frames as rows, each block's time mixing is one (N, N) @ (N, M) matmul, and the
     LayerNorm over the D features of every (frame, window) is over rows of the (N * B, D) view.
     `time_mix_stack` describes the numerics; this is its training form: the forward keeps, per
-    block, the matmul's input, the LayerNorm's input and its row statistics, and the backward is
-    one pass over the blocks (torch's LayerNorm backward kernel, two matmuls, the residual's
-    gradient accumulated in place by addmm_)."""
+    block, the matmul's input and output (in the matmul dtype) and the LayerNorm's row
+    statistics, and the backward is one pass over the blocks: torch's LayerNorm backward kernel
+    (input, gamma and beta at once), the bias's gradient as a row sum, and two matmuls, the one
+    for the residual stream accumulated in place (addmm_) where the dtypes allow."""
 
     @staticmethod
     def forward(ctx, c: torch.Tensor, features: int, eps: float, matmul_dtype: torch.dtype,
@@ -374,8 +375,9 @@ class _TimeMixStack(torch.autograd.Function):
         g = grad.contiguous()  # (N, M): the gradient of the residual stream, updated in place below
         owned = False
         for k in reversed(range(blocks)):
-            c_in, mixed, mean, rstd = saved[4 * k:4 * k + 4]  # (N, M) x 2, (N * B, 1) x 2
+            c_in, product, mean, rstd = saved[4 * k:4 * k + 4]  # (N, M) x 2, (N * B, 1) x 2
             weight, _, gamma, beta = params[4 * k:4 * k + 4]
+            mixed = product.to(g.dtype)  # the LayerNorm's input, as in the forward
             grad_mixed, grad_gamma, grad_beta = torch.ops.aten.native_layer_norm_backward(
                 g.view(-1, features), mixed.view(-1, features), [features], mean, rstd, gamma, beta,
                 [True, True, True])
@@ -396,18 +398,19 @@ class _TimeMixStack(torch.autograd.Function):
 
 def _time_mix_blocks(c: torch.Tensor, features: int, eps: float, matmul_dtype: torch.dtype,
                      params: tuple[torch.Tensor, ...], saved: list | None) -> torch.Tensor:
-    """The forward of `time_mix_stack`; appends (matmul input, LayerNorm input, mean, rstd) of
-    every block to `saved` unless it is None."""
+    """The forward of `time_mix_stack`; appends (matmul input, matmul output, LayerNorm mean,
+    rstd) of every block to `saved` unless it is None."""
     for k in range(0, len(params), 4):
         weight, _, gamma, beta = params[k:k + 4]
         c_in = c.to(matmul_dtype)  # (N, M); c itself where the dtypes agree
         # The bias b_k (N, 1) is constant over each row of D features that the LayerNorm then
         # centres, so LayerNorm_D(W c + b) = LayerNorm_D(W c): it is left out of the forward (its
         # gradient, which is zero up to rounding, is still computed in the backward).
-        mixed = torch.mm(weight.to(matmul_dtype), c_in).to(c.dtype)  # (N, M)
+        product = torch.mm(weight.to(matmul_dtype), c_in)  # (N, M)
+        mixed = product.to(c.dtype)  # float32 under autocast, for the LayerNorm
         y, mean, rstd = torch.native_layer_norm(mixed.view(-1, features), [features], gamma, beta, eps)
         if saved is not None:
-            saved += [c_in, mixed, mean, rstd]
+            saved += [c_in, product, mean, rstd]  # in bf16, the product takes half the memory
         c = y.view(c.shape).add_(c)  # (N, M): the residual
     return c
 
