@@ -128,3 +128,12 @@ def test_state_dict_and_flops_do_not_depend_on_the_path():
     fast_flops = models.flops_per_window(model)
     model.fast_path = False
     assert models.flops_per_window(model) == fast_flops
+
+
+def test_a_wrong_input_shape_fails_as_in_the_plain_module():
+    model = build(5, 12, 6, num_blocks=2, input_frames=10)
+    short = torch.randn(BATCH, 8, 15)  # fewer than the 10 frames the model reads
+    with pytest.raises(RuntimeError):
+        model.reference_forward(short)
+    with pytest.raises(RuntimeError):
+        model(short)

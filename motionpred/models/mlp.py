@@ -132,10 +132,11 @@ class MLP(MotionModel):
     def forward(self, src: torch.Tensor) -> torch.Tensor:
         """src (B, S, D) -> (B, T, D)."""
         cfg = self.config
-        if (self.fast_path and cfg.norm_axis == "features"
+        fits = src.dim() == 3 and src.shape[1] >= self.frames and src.shape[2] == self.features
+        if (self.fast_path and fits and cfg.norm_axis == "features"
                 and (cfg.dropout == 0.0 or not self.training)):
             return self.fast_forward(src)
-        return self.reference_forward(src)
+        return self.reference_forward(src)  # also for other shapes: the plain module's errors
 
     def fast_forward(self, src: torch.Tensor) -> torch.Tensor:
         """reference_forward with the activations laid out (N, B * D): c[n, b * D + d].
