@@ -31,6 +31,12 @@ batch-first), so its state dict is interchangeable with one, and it computes the
 - `forward(x, keep=...)` computes the layer's output only at the positions in `keep`: each output
   position depends on its own query and on the keys/values of all positions, so positions that
   are never read need no query, attention output or feed-forward.
+
+Also here, for the mlp: `time_mix_stack`, its residual time-mixing blocks
+(c + LayerNorm_D(W c + b)) on activations laid out (N frames, B windows x D features), so that a
+block's time mixing is one 2-D matmul instead of a batch of B small ones, with the whole stack
+one autograd node (`_TimeMixStack`). The mlp's plain TimeMLPBlock modules stay the reference
+(MLP.reference_forward); the stack computes their function with their parameters.
 """
 
 from __future__ import annotations
