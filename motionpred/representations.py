@@ -23,7 +23,8 @@ POSITIONS = "xyz"  # the one representation of joint positions; the others encod
 
 def is_rotation(rep: str) -> bool:
     """True for the representations of joint rotations, False for "xyz" (joint positions)."""
-    return joint_dim(rep) and rep != POSITIONS
+    joint_dim(rep)  # an unknown name raises
+    return rep != POSITIONS
 
 
 def joint_dim(rep: str) -> int:
