@@ -52,13 +52,10 @@ MASK_BITS = 16  # a drop decision compares a 16-bit random slice with a threshol
 MASK_LEVELS = 1 << MASK_BITS
 SLICES_PER_DRAW = 64 // MASK_BITS  # 16-bit slices in one 64-bit random number
 LAYER_NORM_EPS = 1e-5  # nn.TransformerEncoderLayer's default
-# bf16 attention on CPU runs over chunks of the batch with about this many scores each.
-# Training, forward + backward, 512 heads of 256 x 256 scores, head width 30 (st_attention's spatial
-# stack): chunks of 16 heads 57-79 ms, all at once 196-308 ms, torch's fused float32 kernel
-# 167-324 ms; 120 x 120, width 64: 25-28 ms against 55 unfused and 73 fused (2 cores). In
-# float32 the fused kernel stays: there the chunks measured ~7 % slower over a training step.
-# Prediction at batch 128 (bf16 weights) took 224 ms against 284 ms with the fused float32
-# kernel for the 256 x 256 scores and unfused bf16 for the 120 x 120 ones; at batch 1 the same.
+# bf16 attention on CPU runs over chunks of the batch with about this many scores each: chunks
+# that fit the caches beat both one unfused product over the whole batch and torch's fused
+# float32 kernel, in training and in prediction; in float32 the fused kernel stays, the chunks
+# being slower there (timings: docs/benchmarks.md, "Why the layers are written as they are").
 CHUNK_SCORES = 1 << 20
 
 
@@ -75,8 +72,8 @@ def random_words(count: int, device: torch.device) -> torch.Tensor:
 
     On CPU they come from numpy's SFC64 generator, seeded by two draws of torch's default
     generator, so torch.manual_seed still reproduces them: torch.randint over the whole int64
-    range reduces every draw to the range and runs ~3-4x slower (4.2 M words: 28-47 ms against
-    ~12 ms on this machine's 2 cores), which was a tenth of a bf16 st_attention training step."""
+    range reduces every draw to the range and runs several times slower, a noticeable share of a
+    bf16 st_attention training step (docs/benchmarks.md, "Why the layers are written as they are")."""
     if device.type != "cpu":
         return torch.randint(-(1 << 63), (1 << 63) - 1, (count,), dtype=torch.int64, device=device)
     seed = torch.randint(0, 1 << 62, (2,), dtype=torch.int64).tolist()
