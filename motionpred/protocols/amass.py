@@ -8,9 +8,10 @@ from pathlib import PurePosixPath
 
 from motionpred.protocols.base import (HORIZONS_25FPS, MS_PER_FRAME_25FPS, FileRole, JointSet, Metric, Protocol,
                                        Splits, Table, WindowRule)
+from motionpred.protocols.windows import AMASS_STRIDE
 
 STEP_DIVISOR = 25  # step = int(mocap_framerate // 25)
-WINDOW_STRIDE = 5  # HisRep --skip_rate 5, siMLPe shift_step 5
+WINDOW_STRIDE = AMASS_STRIDE  # HisRep --skip_rate 5, siMLPe shift_step 5 (protocols.windows)
 TRAIN = ("CMU", "MPI_Limits", "TotalCapture", "Eyes_Japan_Dataset", "KIT", "EKUT", "TCD_handMocap", "ACCAD")
 VALIDATION = ("HumanEva", "MPI_HDM05", "SFU", "MPI_mosh")
 TEST = ("BioMotionLab_NTroje",)

@@ -38,6 +38,10 @@ CMU_SPAN = 75
 CMU_DRAWS = 8
 # MSR-GCN's "all" rule starts at range(T - MSRGCN_MARGIN), whatever I and O (§0.2c).
 MSRGCN_MARGIN = 100
+# AMASS (HisRep --skip_rate 5, siMLPe shift_step 5): every 5th start of every test sequence.
+AMASS_STRIDE = 5
+# The SRNN draws need T > 16 + 150 frames in both subactions (the draw range must not be empty).
+SRNN_MIN_FRAMES = H36M_LOW + DRAW_PREFIX + H36M_SUFFIX
 ORDERS = ("grouped", "interleaved")
 
 
@@ -162,7 +166,8 @@ def rule_windows(protocol: str, rule: str, files: Sequence[tuple[int, str, int |
     elif protocol == "amass":
         if rule != "stride5":
             raise MotionpredError(f"amass has no window rule {rule!r}; known: stride5")
-        windows = [(f, s) for f, frames in lengths.items() for s in strided_starts(frames, src_len, tgt_len, 5)]
+        windows = [(f, s) for f, frames in lengths.items()
+                   for s in strided_starts(frames, src_len, tgt_len, AMASS_STRIDE)]
     elif protocol == "h36m":
         by_action: dict[str, dict[int, tuple[int, int]]] = {}
         for f, action, subaction, frames in files:
@@ -175,9 +180,9 @@ def rule_windows(protocol: str, rule: str, files: Sequence[tuple[int, str, int |
             key = {1: f1, 2: f2}
             if rule in ("srnn8", "srnn8-martinez"):
                 order = "interleaved" if rule == "srnn8-martinez" else "grouped"
-                pairs = h36m_srnn_windows(t1, t2, src_len, order) if min(t1, t2) > H36M_LOW + 150 else []
+                pairs = h36m_srnn_windows(t1, t2, src_len, order) if min(t1, t2) > SRNN_MIN_FRAMES else []
             elif rule == "256":
-                pairs = h36m_256_windows(t1, t2, src_len) if min(t1, t2) > H36M_LOW + 150 else []
+                pairs = h36m_256_windows(t1, t2, src_len) if min(t1, t2) > SRNN_MIN_FRAMES else []
             elif rule in ("all", "all-msrgcn"):
                 pairs = h36m_all_windows(t1, t2, src_len, tgt_len, "pgbig" if rule == "all" else "msrgcn")
             else:
