@@ -137,3 +137,14 @@ def test_a_wrong_input_shape_fails_as_in_the_plain_module():
         model.reference_forward(short)
     with pytest.raises(RuntimeError):
         model(short)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_both_layer_norm_backward_forms_agree(monkeypatch, threads):
+    """On one CPU thread the stack's backward uses torch's LayerNorm kernel for gamma's and beta's
+    gradients too, on several its own column sums: both are the plain module's gradients."""
+    monkeypatch.setattr(torch, "get_num_threads", lambda: threads)
+    model = build(*SHAPES[0])
+    src = torch.randn(BATCH, SHAPES[0][1], 75)
+    assert_same(run(model, src, fast=True), run(model, src, fast=False), FLOAT32_RTOL,
+                f"{threads} thread(s)")

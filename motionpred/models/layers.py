@@ -356,8 +356,9 @@ class _TimeMixStack(torch.autograd.Function):
     `time_mix_stack` describes the numerics; this is its training form: the forward keeps, per
     block, the matmul's input and output (in the matmul dtype) and the LayerNorm's row
     statistics, and the backward is one pass over the blocks: torch's LayerNorm backward kernel
-    (input, gamma and beta at once), the bias's gradient as a row sum, and two matmuls, the one
-    for the residual stream accumulated in place (addmm_) where the dtypes allow."""
+    for the input, gamma's and beta's gradients as column sums (matrix-vector products), the
+    bias's as a row sum, and two matmuls, the one for the residual stream accumulated in place
+    (addmm_) where the dtypes allow."""
 
     @staticmethod
     def forward(ctx, c: torch.Tensor, features: int, eps: float, matmul_dtype: torch.dtype,
@@ -377,13 +378,30 @@ class _TimeMixStack(torch.autograd.Function):
         grads: list[torch.Tensor | None] = [None] * len(params)
         g = grad.contiguous()  # (N, M): the gradient of the residual stream, updated in place below
         owned = False
+        # torch's LayerNorm backward kernel computes gamma's and beta's gradients in a loop that
+        # is slower on 2 threads than on one (12800 x 75 rows: 1.6 ms with them, 0.28 without on
+        # 2 threads; 0.72 and 1.35 on one): with several threads they are column sums here, as
+        # matrix-vector products (training steps 0-11 % faster on 2 threads, 15-20 % slower on one)
+        split_norm_grads = g.device.type == "cpu" and torch.get_num_threads() > 1
+        ones = None
         for k in reversed(range(blocks)):
             c_in, product, mean, rstd = saved[4 * k:4 * k + 4]  # (N, M) x 2, (N * B, 1) x 2
             weight, _, gamma, beta = params[4 * k:4 * k + 4]
             mixed = product.to(g.dtype)  # the LayerNorm's input, as in the forward
-            grad_mixed, grad_gamma, grad_beta = torch.ops.aten.native_layer_norm_backward(
-                g.view(-1, features), mixed.view(-1, features), [features], mean, rstd, gamma, beta,
-                [True, True, True])
+            rows = g.view(-1, features)  # (N * B, D)
+            if split_norm_grads:
+                grad_mixed = torch.ops.aten.native_layer_norm_backward(
+                    rows, mixed.view(-1, features), [features], mean, rstd, gamma, None,
+                    [True, False, False])[0]
+                if ones is None:
+                    ones = rows.new_ones(rows.shape[0])
+                normalized = torch.sub(mixed.view(-1, features), mean).mul_(rstd)  # x_hat (N * B, D)
+                grad_gamma = torch.mv(normalized.mul_(rows).T, ones)  # column sums of g * x_hat
+                grad_beta = torch.mv(rows.T, ones)  # column sums of g
+            else:
+                grad_mixed, grad_gamma, grad_beta = torch.ops.aten.native_layer_norm_backward(
+                    rows, mixed.view(-1, features), [features], mean, rstd, gamma, beta,
+                    [True, True, True])
             grad_mixed = grad_mixed.view(g.shape)  # (N, M)
             grad_bias = grad_mixed.sum(1, keepdim=True)  # (N, 1)
             w = weight.to(matmul_dtype)
