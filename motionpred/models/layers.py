@@ -381,7 +381,7 @@ class _TimeMixStack(torch.autograd.Function):
         # torch's LayerNorm backward kernel computes gamma's and beta's gradients in a loop that
         # is slower on 2 threads than on one (12800 x 75 rows: 1.6 ms with them, 0.28 without on
         # 2 threads; 0.72 and 1.35 on one): with several threads they are column sums here, as
-        # matrix-vector products (training steps 0-11 % faster on 2 threads, 15-20 % slower on one)
+        # matrix-vector products (training steps 0-11 % shorter on 2 threads, 10-22 % longer on one)
         split_norm_grads = g.device.type == "cpu" and torch.get_num_threads() > 1
         ones = None
         for k in reversed(range(blocks)):
