@@ -21,7 +21,7 @@ from typing import Any, Mapping, Sequence
 
 import torch
 
-from motionpred import kinematics, losses, models, representations
+from motionpred import augment, kinematics, losses, models, representations
 from motionpred.errors import MotionpredError
 
 OPTIMIZERS = ("adam", "adamw", "sgd", "noam")
@@ -40,6 +40,10 @@ class DataConfig:
     representation: str = "aa"  # aa | rotmat | quat | 6d | xyz (positions of a protocol folder): what the model sees
     train_stride: int = 1  # training windows start every this many frames
     train_fraction: float = 1.0  # random subsample of training windows (the paper used 0.75 for attention)
+    augment: str = ""  # comma-separated: reverse (time), mirror (left-right; xyz only); each on half the windows
+
+    def augment_kinds(self) -> list[str]:
+        return [k.strip() for k in self.augment.split(",") if k.strip()] if isinstance(self.augment, str) else []
 
 
 @dataclass
@@ -104,6 +108,11 @@ class Config:
         check.choice("data.representation", d.representation, tuple(representations.JOINT_DIM))
         check.integer("data.train_stride", d.train_stride, at_least=1)
         check.number("data.train_fraction", d.train_fraction, above=0, at_most=1)
+        for kind in d.augment_kinds():
+            check.choice("data.augment", kind, augment.AUGMENTATIONS)
+            if kind == "mirror" and d.representation != representations.POSITIONS:
+                check.fail("data.augment", f"mirror only with data.representation={representations.POSITIONS} "
+                           "(rotations do not mirror on every skeleton)", d.augment)
         _check_model(self.model, check)
         check.choice("loss.base", self.loss.base, losses.BASE_LOSSES)
         for name in losses.TERMS:

@@ -33,6 +33,7 @@ import torch
 from tqdm.auto import tqdm
 
 from motionpred import models, representations
+from motionpred.augment import Augmenter
 from motionpred._io import (LOCK_NAME, TEMPORARY_NAME, atomic_path, atomic_write_text, folder_lock,
                            make_parent_folder, remove_stale_temporaries)
 from motionpred.checkpoint import load_checkpoint, save_checkpoint
@@ -327,6 +328,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
     if len(train_set) == 0:
         raise MotionpredError(f"{data.root}: no training windows of {data.src_len + data.tgt_len} frames")
     val_set = WindowDataset(data, "validation", source=source)
+    augmenter = Augmenter(cfg.data.augment_kinds(), positions,
+                          names=[data.skeleton.names[j] for j in data.xyz_joints] if positions else None,
+                          mean_positions=normalizer.mean.reshape(-1, 3).cpu().numpy() if positions else None)
     if len(val_set) == 0:
         log.warning("no validation windows: best.pt follows the training loss")
 
@@ -392,6 +396,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
             model.train()
             # the permutation depends only on (seed, epoch): a resumed run sees the same order
             order = np.random.default_rng([t.seed, epoch]).permutation(len(train_set))
+            augment_rng = np.random.default_rng([t.seed, epoch, 1])  # likewise the augmentation draws
             sums, count, seen = {}, 0, 0
             epoch_start = time.perf_counter()
             bar = tqdm(range(num_batches), desc=f"epoch {epoch}/{t.epochs}", unit="batch",
@@ -401,6 +406,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
                 src, tgt = train_set.batch(order[b * t.batch_size:(b + 1) * t.batch_size])
                 src = src.to(device).reshape(src.shape[0], src.shape[1], num_joints, 3)
                 tgt = tgt.to(device).reshape(tgt.shape[0], tgt.shape[1], num_joints, 3)
+                src, tgt = augmenter(src, tgt, augment_rng)
                 if optimizer is not None and cfg.optim.schedule == "cosine":
                     share = state["step"] / total_steps
                     if budget_s:

@@ -41,6 +41,7 @@ SMALL = {
     "st_attention": {"hidden": 16, "heads": 2, "ff_hidden": 32, "temporal_layers": 1,
                      "spatial_layers": 1},
     "mlp": {"num_blocks": 3, "input_frames": 20},
+    "gcn": {"hidden": 16, "num_blocks": 1, "input_frames": 8},
 }
 # Variants of st_attention beyond the paper's configuration, run by the generic tests too.
 VARIANTS = {
@@ -51,12 +52,14 @@ VARIANTS = {
                                                      "attention_dropout": None}),
     "rnn[2 layers]": ("rnn", {"hidden": 16, "num_layers": 2, "dropout": 0.1}),
     "mlp[time norm]": ("mlp", {"num_blocks": 3, "input_frames": 20, "norm_axis": "time"}),
+    "gcn[10 coefficients, no dropout]": ("gcn", {"hidden": 16, "num_blocks": 2, "input_frames": 8,
+                                                 "dct_coefficients": 10, "dropout": 0.0}),
 }
 CASES = {name: (name, SMALL[name]) for name in models.names()} | VARIANTS
 WITH_PARAMS = [case for case, (name, _) in CASES.items() if name != "zero_velocity"]
 # Models whose output is, by design, an offset from the last observed frame, zero at init.
 RESIDUAL_AT_INIT = {
-    "rnn": {}, "seq2seq": {}, "transformer_encoder": {}, "mlp": {},
+    "rnn": {}, "seq2seq": {}, "transformer_encoder": {}, "mlp": {}, "gcn": {},
     "st_attention": {"residual": True},
 }
 SHAPES = [(24, 3), (15, 9), (5, 6)]  # (num_joints, joint_dim): axis-angle, rotmat, 6D
@@ -353,11 +356,52 @@ def test_mlp_default_parameter_count_is_simlpe_sized():
     assert 0.1e6 <= count <= 0.2e6, count
 
 
+# -- gcn -----------------------------------------------------------------------------------------
+
+def test_gcn_uses_only_the_last_input_frames():
+    model = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1, input_frames=10).eval()
+    randomize_zero_tensors(model)
+    src = torch.randn(2, 30, 15)
+    early_changed = src.clone()
+    early_changed[:, :20] += 1.0
+    with torch.no_grad():
+        torch.testing.assert_close(model(src), model(early_changed))
+        assert not torch.allclose(model(src), src[:, -1:].expand(2, 6, 15))  # it does predict
+
+
+def test_gcn_truncated_dct_is_the_low_frequency_projection():
+    """With K < N + T coefficients an untrained model (zero output layer) returns the padded
+    input's projection onto the K lowest DCT frequencies, computed here with scipy."""
+    n, t, k = 8, 6, 5
+    model = models.build("gcn", 2, 3, 12, t, hidden=8, num_blocks=1, input_frames=n,
+                         dct_coefficients=k).eval()
+    src = torch.randn(3, 12, 6, dtype=torch.float64)
+    padded = torch.cat([src[:, -n:], src[:, -1:].expand(3, t, 6)], dim=1).numpy()  # (B, N + T, D)
+    coefficients = scipy.fft.dct(padded, norm="ortho", axis=1)
+    coefficients[:, k:] = 0.0
+    expected = scipy.fft.idct(coefficients, norm="ortho", axis=1)[:, n:]
+    with torch.no_grad():
+        out = model.double()(src)
+    np.testing.assert_allclose(out.numpy(), expected, atol=1e-6)  # the DCT basis is float32
+
+
+def test_gcn_refuses_more_coefficients_than_frames():
+    with pytest.raises(ValueError, match="dct_coefficients must be at most input_frames \\+ tgt_len = 16"):
+        models.build("gcn", 5, 3, 30, 6, input_frames=10, dct_coefficients=17)
+
+
+def test_gcn_default_parameter_count_is_ltd_sized():
+    """LTD's CMU 3D sizes (25 joints x 3, 10 + 25 frames, 12 blocks of 256): 3.18 M parameters,
+    nearly all in the 25 graph convolutions' 256 x 256 weights and 75 x 75 adjacencies."""
+    count = parameter_count(models.build("gcn", 25, 3, 50, 25))
+    assert 3.0e6 <= count <= 3.3e6, count
+
+
 # -- registry ------------------------------------------------------------------------------------
 
 def test_names_and_configs():
     assert models.names() == sorted(["zero_velocity", "rnn", "seq2seq", "transformer_encoder",
-                                     "st_attention", "mlp"])
+                                     "st_attention", "mlp", "gcn"])
     for name in models.names():
         config = models.config_class(name)
         assert dataclasses.is_dataclass(config)

@@ -21,7 +21,7 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from motionpred.errors import MotionpredError
-from motionpred.models import mlp, rnn, seq2seq, st_attention, transformer_encoder, zero_velocity
+from motionpred.models import gcn, mlp, rnn, seq2seq, st_attention, transformer_encoder, zero_velocity
 
 MODELS: dict[str, type[nn.Module]] = {
     "zero_velocity": zero_velocity.ZeroVelocity,
@@ -30,6 +30,7 @@ MODELS: dict[str, type[nn.Module]] = {
     "transformer_encoder": transformer_encoder.TransformerEncoderLSTM,
     "st_attention": st_attention.STAttention,
     "mlp": mlp.MLP,
+    "gcn": gcn.GCN,
 }
 
 

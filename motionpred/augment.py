@@ -1,0 +1,114 @@
+"""Training-window augmentation: time reversal and left-right mirroring.
+
+Each is applied to a random half of a batch's windows, drawn from the training loop's own numpy
+generator (so a seeded run is reproduced, resumed runs included):
+
+- ``reverse``: the whole window (observed + predicted frames) played backwards. Joint motion
+  reversed in time is still motion a body can make; the predicted frames become the past of
+  the observed ones. Any representation.
+- ``mirror``: positions reflected through the body's sagittal plane: each left joint swapped
+  with its right twin and the lateral coordinate negated. Only for positions (``xyz``): a local
+  rotation mirrors to another rotation only when the two sides' bone frames are mirror images,
+  which the skeletons of the readers do not promise.
+
+Left and right twins are found by name (``lfemur``/``rfemur``, ``LeftArm``/``RightArm``,
+``L_Hip``/``R_Hip``, ``left_knee``/``right_knee``); the lateral axis is the axis along which the
+twins' mean positions differ most.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import torch
+
+from motionpred.errors import MotionpredError
+
+AUGMENTATIONS = ("reverse", "mirror")
+# name prefixes that mark a side, tried in this order (longest first, so "left" beats "l")
+_SIDES = (("left_", "right_"), ("left", "right"), ("l_", "r_"), ("l", "r"))
+
+
+def _twin(name: str) -> str | None:
+    """The other side's name of a left or right joint name; None for a central one."""
+    lower = name.lower()
+    for left, right in _SIDES:
+        for this, other in ((left, right), (right, left)):
+            if lower.startswith(this) and len(lower) > len(this):
+                rest = name[len(this):]
+                # keep the original's capitalisation of the prefix ("Left" -> "Right")
+                prefix = name[:len(this)]
+                twin = other.capitalize() if prefix[:1].isupper() else other
+                if len(prefix) > 1 and prefix.isupper():
+                    twin = other.upper()
+                return twin + rest
+    return None
+
+
+def mirror_permutation(names: list[str]) -> np.ndarray:
+    """(J,) index of each joint's twin (its own index for a central joint).
+
+    MotionpredError if a side's joint has no twin in `names`, or no joint has one."""
+    index = {n: i for i, n in enumerate(names)}
+    perm = np.arange(len(names))
+    for i, name in enumerate(names):
+        twin = _twin(name)
+        if twin is None or twin == name:
+            continue
+        if twin not in index:
+            if re.match(r"(?i)(left|right)", name):
+                raise MotionpredError(f"mirror augmentation: joint {name!r} has no twin {twin!r}")
+            continue  # "lowerback" starts with "l" but is central
+        perm[i] = index[twin]
+    if (perm == np.arange(len(names))).all():
+        raise MotionpredError("mirror augmentation: no left/right joint pairs found among the joint names "
+                              f"({', '.join(names[:6])}, ...)")
+    if (perm[perm] != np.arange(len(names))).any():
+        raise MotionpredError("mirror augmentation: the left/right pairing of the joint names is not one to one")
+    return perm
+
+
+def lateral_axis(mean_positions: np.ndarray, perm: np.ndarray) -> int:
+    """The axis (0..2) along which twin joints' mean positions (J, 3) differ most."""
+    paired = perm != np.arange(len(perm))
+    diff = np.abs(mean_positions[paired] - mean_positions[perm[paired]]).sum(axis=0)  # (3,)
+    return int(np.argmax(diff))
+
+
+class Augmenter:
+    """Applies the named augmentations to batches of windows (B, S, J, 3), (B, T, J, 3)."""
+
+    def __init__(self, kinds: list[str] | tuple[str, ...], positions: bool, names: list[str] | None = None,
+                 mean_positions: np.ndarray | None = None):
+        unknown = [k for k in kinds if k not in AUGMENTATIONS]
+        if unknown:
+            raise MotionpredError(f"unknown augmentation {unknown[0]!r}; known: {', '.join(AUGMENTATIONS)}")
+        self.reverse = "reverse" in kinds
+        self.mirror = "mirror" in kinds
+        if self.mirror:
+            if not positions:
+                raise MotionpredError("data.augment: mirror needs the xyz representation (positions); "
+                                      "rotations do not mirror on every skeleton")
+            self.perm = torch.from_numpy(mirror_permutation(list(names)))
+            self.axis = lateral_axis(np.asarray(mean_positions, dtype=float).reshape(-1, 3), self.perm.numpy())
+
+    def __bool__(self) -> bool:
+        return self.reverse or self.mirror
+
+    def __call__(self, src: torch.Tensor, tgt: torch.Tensor, rng: np.random.Generator
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """src (B, S, J, 3), tgt (B, T, J, 3) -> the same shapes, a random half of each changed."""
+        if not self:
+            return src, tgt
+        batch, src_len = src.shape[0], src.shape[1]
+        window = torch.cat([src, tgt], dim=1)  # (B, S + T, J, 3)
+        if self.reverse:
+            pick = torch.from_numpy(rng.random(batch) < 0.5).to(window.device)
+            window[pick] = window[pick].flip(1)
+        if self.mirror:
+            pick = torch.from_numpy(rng.random(batch) < 0.5).to(window.device)
+            mirrored = window[pick][:, :, self.perm.to(window.device)]  # (b, S + T, J, 3): twins swapped
+            mirrored[..., self.axis] = -mirrored[..., self.axis]
+            window[pick] = mirrored
+        return window[:, :src_len], window[:, src_len:]

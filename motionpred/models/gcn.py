@@ -1,0 +1,138 @@
+"""A graph convolutional network on DCT trajectories, in the style of LTD (Mao et al. 2019).
+
+Every feature (one coordinate of one joint, D of them) is a node of a graph whose adjacency is
+learnt, and a node's signal is its trajectory in DCT coefficients. For the last N observed
+frames x (B, N, D):
+
+    p = [x, x_N, ..., x_N]                        N + T frames: the last frame repeated T times
+    c = DCT_K · p                                 (B, K, D): K lowest coefficients per feature
+    h = tanh(BN(A_0 cᵀ W_0))                      cᵀ (B, D, K); A (D, D) learnt, W mixes coefficients
+    h = h + tanh(BN(A_2b h W_2b)) ... (b = 1..num_blocks, two graph convolutions per block)
+    c' = cᵀ + A_out h W_out                       residual in the DCT domain
+    out = (IDCT_K · c')[N:]                       the T frames after the observed ones
+
+LTD's choices kept: the padded input (the residual's starting point is then "stand still": the
+padded sequence is the zero-velocity prediction), a fully learnt adjacency
+(initialised uniform in +-1/sqrt(F_out), like the weights), BatchNorm over node x feature,
+tanh, dropout after every graph convolution, 12 residual blocks of two graph convolutions, 256
+hidden features. LTD observes 10 frames; ``input_frames`` picks that here too. LTD also fits the
+reconstruction of the observed frames; this model's output is only the T predicted ones, so the
+losses see what the metrics score.
+
+With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 3.18 M parameters.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+from torch import nn
+
+from motionpred.models.base import MotionModel
+from motionpred.models.layers import dropout
+from motionpred.models.mlp import dct_matrix
+
+
+@dataclass
+class Config:
+    input_frames: int = 10  # N: use the last N observed frames (at most src_len); LTD: 10
+    dct_coefficients: int = 0  # K: DCT coefficients kept per feature; 0 = all N + T (LTD CMU: 35)
+    hidden: int = 256  # features per node inside the network (LTD: 256)
+    num_blocks: int = 12  # residual blocks of two graph convolutions (LTD: 12)
+    dropout: float = 0.5  # after every graph convolution (LTD: 0.5)
+
+    def __post_init__(self) -> None:
+        for name in ("input_frames", "hidden", "num_blocks"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.dct_coefficients < 0:
+            raise ValueError(f"dct_coefficients must be >= 0 (0 = all), got {self.dct_coefficients}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+
+class GraphConv(nn.Module):
+    """h (B, D, F_in) -> A (h W) + b, (B, D, F_out); A (D, D) and b (D, F_out) learnt per node."""
+
+    def __init__(self, nodes: int, in_features: int, out_features: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(in_features, out_features))
+        self.adjacency = nn.Parameter(torch.empty(nodes, nodes))
+        self.bias = nn.Parameter(torch.empty(nodes, out_features))
+        bound = 1.0 / math.sqrt(out_features)  # LTD's initialisation of all three
+        for p in (self.weight, self.adjacency, self.bias):
+            nn.init.uniform_(p, -bound, bound)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return torch.matmul(self.adjacency, torch.matmul(h, self.weight)) + self.bias  # (B, D, F_out)
+
+
+class GraphLayer(nn.Module):
+    """GraphConv, BatchNorm over node x feature, tanh, dropout: (B, D, F_in) -> (B, D, F_out)."""
+
+    def __init__(self, nodes: int, in_features: int, out_features: int, dropout: float):
+        super().__init__()
+        self.conv = GraphConv(nodes, in_features, out_features)
+        self.norm = nn.BatchNorm1d(nodes * out_features)
+        self.p = dropout
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        y = self.conv(h)  # (B, D, F_out)
+        y = self.norm(y.flatten(1)).view_as(y)  # statistics per (node, feature), as LTD
+        # layers.dropout: on CPU a quarter of the random draws of nn.Dropout's (see layers.py)
+        return dropout(torch.tanh(y), self.p, self.training)
+
+
+class GraphBlock(nn.Module):
+    """h + GraphLayer(GraphLayer(h)): (B, D, F) -> (B, D, F)."""
+
+    def __init__(self, nodes: int, features: int, dropout: float):
+        super().__init__()
+        self.first = GraphLayer(nodes, features, features, dropout)
+        self.second = GraphLayer(nodes, features, features, dropout)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return h + self.second(self.first(h))
+
+
+class GCN(MotionModel):
+    """LTD-style DCT + graph convolution predictor; see the module docstring.
+
+    forward(src (B, S, D)) -> (B, T, D).
+    """
+
+    config_type: ClassVar[type] = Config
+
+    def __init__(self, num_joints: int, joint_dim: int, src_len: int, tgt_len: int, **hparams):
+        super().__init__(num_joints, joint_dim, src_len, tgt_len, **hparams)
+        cfg = self.config
+        self.frames = min(cfg.input_frames, src_len)
+        length = self.frames + tgt_len  # N + T
+        if cfg.dct_coefficients > length:
+            raise ValueError(f"dct_coefficients must be at most input_frames + tgt_len = {length}, "
+                             f"got {cfg.dct_coefficients}")
+        self.coefficients = cfg.dct_coefficients or length  # K
+        dct = dct_matrix(length)  # (N + T, N + T)
+        # constants of the config, rebuilt on load: not part of the state_dict
+        self.register_buffer("dct", dct[:self.coefficients], persistent=False)  # (K, N + T)
+        self.register_buffer("idct", dct[:self.coefficients, self.frames:].T.contiguous(),
+                             persistent=False)  # (T, K): the inverse, predicted frames only
+        nodes = self.features
+        self.layer_in = GraphLayer(nodes, self.coefficients, cfg.hidden, cfg.dropout)
+        self.blocks = nn.Sequential(*(GraphBlock(nodes, cfg.hidden, cfg.dropout) for _ in range(cfg.num_blocks)))
+        self.layer_out = GraphConv(nodes, cfg.hidden, self.coefficients)
+        # zero output weight and bias: the untrained model is the zero-velocity baseline (with all
+        # N + T coefficients the padded input's DCT round trip is exact), as for the mlp; LTD
+        # initialises them like the others
+        nn.init.zeros_(self.layer_out.weight)
+        nn.init.zeros_(self.layer_out.bias)
+
+    def forward(self, src: torch.Tensor) -> torch.Tensor:
+        """src (B, S, D) -> (B, T, D)."""
+        x = src[:, -self.frames:]  # (B, N, D)
+        padded = torch.cat([x, x[:, -1:].expand(-1, self.tgt_len, -1)], dim=1)  # (B, N + T, D)
+        c = torch.matmul(self.dct, padded).transpose(1, 2)  # (B, D, K)
+        h = self.blocks(self.layer_in(c))  # (B, D, hidden)
+        c = c + self.layer_out(h)  # (B, D, K)
+        return torch.matmul(self.idct, c.transpose(1, 2))  # (B, T, D)
