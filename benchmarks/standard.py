@@ -8,8 +8,10 @@ Steps, each with the library's own commands (what a user would run):
    frames, every 2nd frame; validation = the end of each action's longest training file);
 2. ``train`` each recipe below for at most ``--minutes`` on this machine, seed ``--seed``; the
    checkpoint is chosen on the validation windows, never on test windows;
-3. ``evaluate --protocol cmu-li`` of each best checkpoint: every table (3D and angles; LTD's 8
-   windows per file and PGBIG's all windows), per action, beside zero-velocity on the same windows;
+3. ``evaluate --protocol cmu-li`` of each run's validation-chosen checkpoint (``best.pt``) and of
+   its last one (``last.pt``, the end of the cosine schedule; ``--checkpoints`` picks): every table
+   (3D and angles; LTD's 8 windows per file and PGBIG's all windows), per action, beside
+   zero-velocity on the same windows;
 4. ``docs/standard.md`` and ``docs/standard.json``: our rows next to PGBIG's released per-action
    3D numbers (the target: at or below them at every horizon, on the actions both have) and LTD's
    angle mean, with the zero-velocity row and how far each model is from it.
@@ -51,12 +53,17 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # the position loss plus its velocity loss, no gradient clipping, but lr 1e-3 and batch 128 (more
 # steps in the CPU budget; siMLPe: 3e-4, batch 256, 35k+ steps); it predicts all 25
 # frames at once rather than rolling a 10-frame model out (same model, no compounding error).
-# mlp-aa is the same model on joint rotations (axis-angle radians), for the angle tables; its 3D
+# gcn-xyz follows LTD's CMU 3D recipe (Mao et al. 2019, main_cmu_3d.py): 10 observed frames
+# padded with the last to 35, all 35 DCT coefficients, 12 blocks of 256 hidden, dropout 0.5, the
+# position loss, gradient norm clipped at 1; but Adam lr 1e-3 with batch 64 and a cosine schedule
+# to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96 a epoch, 50 epochs) and bf16 autocast, so
+# that about 40 epochs fit in the CPU hour.
+# mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 RECIPES: dict[str, dict] = {path.stem: json.loads(path.read_text(encoding="utf-8"))
                             for path in sorted(CONFIGS.glob("*.json"))}
-DEFAULT_RECIPES = ("mlp-xyz", "mlp-aa")
+DEFAULT_RECIPES = ("gcn-xyz", "mlp-xyz", "mlp-aa")
 
 
 def progress(message: str) -> None:
@@ -135,6 +142,31 @@ def _cell(value: float, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
+def summary(result: dict) -> list[str]:
+    """The first table a reader wants: every scored row's 3d-all mean over the six actions beside
+    PGBIG's and zero-velocity's."""
+    rows, labels, pub_row, zero_row = [], None, None, None
+    for name, model in result["models"].items():
+        cmp = model.get("comparison")
+        if not cmp:
+            continue
+        labels = cmp["labels_ms"]
+        six = cmp["means"]["mean of the six"]
+        rows.append(f"| {name} | " + " | ".join(_cell(six[lab]["ours"]) for lab in labels)
+                    + f" | {sum(v['met'] for r in cmp['per_action'].values() for v in r.values())} of "
+                    f"{sum(len(r) for r in cmp['per_action'].values())} |")
+        pub_row = f"| {cmp['method']} | " + " | ".join(_cell(six[lab]["published"]) for lab in labels) + " | |"
+        zero = model["report"]["tables"][MAIN_TABLE]["zero_velocity"]["mean"]
+        zero_row = "| zero-velocity | " + " | ".join(_cell(zero[lab]) for lab in labels) + " | |"
+    if not rows:
+        return []
+    return ["## Summary: 3d-all, mean of the six actions (mm)", "",
+            "| row | " + " | ".join(f"{lab} ms" for lab in labels) + " | cells at or below PGBIG |",
+            "|---|" + "---|" * (len(labels) + 1), *rows, pub_row, zero_row, "",
+            "Rows named `(last epoch)` score the checkpoint at the end of the training budget instead of the "
+            "validation-chosen one; neither choice looks at test windows.", ""]
+
+
 def markdown(result: dict) -> str:
     proto = protocols.get(PROTOCOL)
     lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
@@ -153,17 +185,23 @@ def markdown(result: dict) -> str:
              "all 38 joints (25 predicted; duplicates and static joints filled as the protocol says), per action, "
              "then the mean over actions. PGBIG observes 10 frames; our models observe 50, so their windows start "
              "40 frames later in each file: the predicted frames are PGBIG's from frame 50 on.",
-             f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}). "
+             f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}), "
+             "or the last one of the run (rows marked `(last epoch)`). "
              "The reference CMU scripts define no validation split; which epoch PGBIG's released numbers come from "
              "could not be checked here.", ""]
+    lines += summary(result)
     for name, model in result["models"].items():
         cmp = model.get("comparison")
         rep = model["report"]
         t = model["train"]
+        scored = (f"scored: the validation-chosen checkpoint (epoch {t['best_epoch']})"
+                  if model["checkpoint"] == "best" else
+                  f"scored: the last epoch's checkpoint (epoch {t['epochs']}, the end of the cosine schedule)")
         lines += [f"## {name}", "",
-                  f"Recipe: `{json.dumps(RECIPES[name], sort_keys=True)}`. Trained {t['train_minutes']:.1f} min, "
-                  f"{t['epochs']} epochs ({t['steps']} steps, median {t['windows_per_s']:.0f} windows/s), best "
-                  f"validation epoch {t['best_epoch']}.", ""]
+                  f"Recipe: `{json.dumps(RECIPES[model['recipe_name']], sort_keys=True)}`. Trained "
+                  f"{t['train_minutes']:.1f} min, {t['epochs']} epochs ({t['steps']} steps, median "
+                  f"{t['windows_per_s']:.0f} windows/s), {t['parameters']} parameters; best validation epoch "
+                  f"{t['best_epoch']}; {scored}.", ""]
         main = rep["tables"][MAIN_TABLE]
         labels = rep["label_ms"]
         lines += [f"### 3d-all (mm) per action", "",
@@ -232,6 +270,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--reuse", action="store_true", help="score finished runs of the same recipe in --work")
+    parser.add_argument("--checkpoints", default="best,last",
+                        help="which checkpoints of each run to score: best (validation-chosen), last, or both")
     parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
     parser.add_argument("--json", type=Path, default=Path("docs/standard.json"))
     args = parser.parse_args()
@@ -247,6 +287,10 @@ def main() -> int:
         return 2
     if set(recipes) - set(minutes):
         print(f"standard: --minutes: no budget for {', '.join(sorted(set(recipes) - set(minutes)))}", file=sys.stderr)
+        return 2
+    checkpoints = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
+    if not checkpoints or set(checkpoints) - {"best", "last"}:
+        print(f"standard: --checkpoints: expected best, last or best,last, got {args.checkpoints!r}", file=sys.stderr)
         return 2
     unknown = [r for r in recipes if r not in RECIPES]
     if unknown:
@@ -264,15 +308,17 @@ def main() -> int:
         cfg = recipe_config(name, prepared, minutes[name], args.seed, args.threads)
         run = args.work / f"{name}-seed{args.seed}"
         trained = train_recipe(name, cfg, run, args.reuse)
-        predictor = Predictor.from_checkpoint(run / "best.pt")
-        trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
-        progress(f"{name}: evaluate --protocol {PROTOCOL}")
-        start = time.perf_counter()
-        report = evaluate_protocol(predictor, data)
-        report["evaluate_seconds"] = time.perf_counter() - start
-        result["models"][name] = {"recipe": RECIPES[name], "train": trained, "report": report,
-                                  "comparison": compare(report)}
-        result["time_labels"] = report["time_labels"]
+        for checkpoint in checkpoints:
+            predictor = Predictor.from_checkpoint(run / f"{checkpoint}.pt")
+            trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
+            key = name if checkpoint == "best" else f"{name} (last epoch)"
+            progress(f"{key}: evaluate --protocol {PROTOCOL}")
+            start = time.perf_counter()
+            report = evaluate_protocol(predictor, data)
+            report["evaluate_seconds"] = time.perf_counter() - start
+            result["models"][key] = {"recipe_name": name, "recipe": RECIPES[name], "checkpoint": checkpoint,
+                                     "train": trained, "report": report, "comparison": compare(report)}
+            result["time_labels"] = report["time_labels"]
     for path, text in ((args.json, json.dumps(result, indent=1) + "\n"), (args.out, markdown(result))):
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, text)

@@ -39,6 +39,7 @@ from motionpred import formats, kinematics, protocols
 from motionpred.protocols import skeletons as protocol_skeletons
 from motionpred.protocols import windows as protocol_windows
 from motionpred.protocols.base import EXPMAP_GLOBAL_CHANNELS
+from motionpred.representations import STD_FLOOR, constant_dims
 from motionpred._io import TEMPORARY_NAME, atomic_dir, make_parent_folder, remove_stale_temporaries, sibling_lock
 from motionpred.errors import MotionFileError, MotionpredError
 from motionpred.motion import Motion
@@ -59,9 +60,6 @@ LAYOUT_NAMES = {"train": "train", "training": "train", "val": "validation", "val
 SPLIT_LIST_FILES = {"train": "training_fnames.txt", "validation": "validation_fnames.txt",
                     "test": "test_fnames.txt"}
 PERCENTILES = tuple(range(101))  # 0..100, so any lower/upper bound pair can be chosen later
-# Dimensions whose training std is below this are constant (41 columns of the CMU set are); they
-# are normalised with std 1 instead of blowing up.
-STD_FLOOR = 1e-4
 EVAL_PRESETS = {"protocol": None, "fairmotion": (180, 120)}  # None: (src_len + tgt_len, 30)
 SPLIT_MODES = ("auto", "layout", "hash", "lists")
 PROTOCOL_EVAL_STRIDE = 30
@@ -536,8 +534,8 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
     flat = np.concatenate([a.reshape(a.shape[0], -1) for a in train_aa])  # (F_train, J*3)
     mean = flat.mean(0)
     std = flat.std(0)
-    norm = {"mean": mean.tolist(), "std": np.where(std < STD_FLOOR, 1.0, std).tolist(),
-            "std_floor": STD_FLOOR, "constant_dims": np.nonzero(std < STD_FLOOR)[0].tolist()}
+    norm = {"mean": mean.tolist(), "std": np.where(constant_dims(std), 1.0, std).tolist(),
+            "std_floor": STD_FLOOR, "constant_dims": np.nonzero(constant_dims(std))[0].tolist()}
     kin = kinematic_statistics(train_aa, cfg.max_jump)
 
     meta = {
@@ -731,11 +729,11 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
     train_pos = [pos_parts[i].astype(np.float64) for i in train_idx]
     flat = np.concatenate([a.reshape(len(a), -1) for a in train_aa])
     std = flat.std(0)
-    norm = {"mean": flat.mean(0).tolist(), "std": np.where(std < STD_FLOOR, 1.0, std).tolist(),
-            "std_floor": STD_FLOOR, "constant_dims": np.nonzero(std < STD_FLOOR)[0].tolist()}
+    norm = {"mean": flat.mean(0).tolist(), "std": np.where(constant_dims(std), 1.0, std).tolist(),
+            "std_floor": STD_FLOOR, "constant_dims": np.nonzero(constant_dims(std))[0].tolist()}
     pflat = np.concatenate([p.reshape(len(p), -1) for p in train_pos])
     pstd = pflat.std(0)
-    pos_norm = {"mean": pflat.mean(0).tolist(), "std": np.where(pstd < STD_FLOOR, 1.0, pstd).tolist(),
+    pos_norm = {"mean": pflat.mean(0).tolist(), "std": np.where(constant_dims(pstd), 1.0, pstd).tolist(),
                 "std_floor": STD_FLOOR, "units": "mm"}
     fill = protocol_skeletons.PROTOCOL_JOINTS[name]
     proto_meta = {
@@ -948,6 +946,15 @@ class PreparedData:
     @property
     def std(self) -> np.ndarray:
         return np.asarray(self.meta["normalization"]["std"], dtype=np.float32)  # (J*3,)
+
+    @property
+    def constant_channels(self) -> np.ndarray:
+        """(J, 3) bool: the joint axes whose axis-angle value does not move in the training split
+        (representations.constant_dims, the normaliser's rule); the kinematic loss terms and the
+        plausibility metric leave them out."""
+        mask = np.zeros(self.num_joints * 3, dtype=bool)
+        mask[np.asarray(self.meta["normalization"]["constant_dims"], dtype=np.int64)] = True
+        return mask.reshape(self.num_joints, 3)
 
     def kinematic_stats(self, kind: str, quantity: str) -> dict:
         """Statistics arrays for kind "aa"|"rot" and quantity "velocity"|"acceleration":

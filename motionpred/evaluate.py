@@ -172,8 +172,9 @@ def score(p: Predictions, data: PreparedData, horizons: Sequence[int] | None = N
     result["mpjpe"] = {str(h): float(pos[h - 1]) for h in horizons}
     result["mpjpe_units"] = metrics.position_units(data.skeleton)
     bounds = plausibility_bounds(data)
-    result["plausibility"] = {"prediction": metrics.plausibility(p.src, p.pred, bounds),
-                              "ground_truth": metrics.plausibility(p.src, p.tgt, bounds)}
+    constant = data.constant_channels
+    result["plausibility"] = {"prediction": metrics.plausibility(p.src, p.pred, bounds, constant=constant),
+                              "ground_truth": metrics.plausibility(p.src, p.tgt, bounds, constant=constant)}
     return result
 
 

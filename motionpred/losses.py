@@ -24,13 +24,19 @@ predicted frame is penalised too; ``jump=0`` looks only inside the prediction, a
   distance (siMLPe's position loss), for "xyz" (mm) or any 3-value representation.
 - deviation: ``w * mean(relu(|v - mean| / std - k))``. ``k=0`` is the paper's code
   (``mean(|(v - mean) / std| * f)``, factor outside, so w = f); ``k=1.5`` its text (only values
-  beyond mean +- 1.5 std are penalised). Dimensions with zero std (constant in training) are left out.
+  beyond mean +- 1.5 std are penalised).
+
+Every kinematic term (outlier, deviation, match) leaves out the joint axes that do not move in
+the training split (``constant``: representations.constant_dims, the normaliser's rule): their
+velocity std is ~1e-6, so a prediction 1e-5 rad off the constant would otherwise score as a
+large deviation. Left-out values contribute zero, as values beyond ``max_delta`` do.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -40,8 +46,6 @@ from motionpred.errors import MotionpredError
 BASE_LOSSES = ("mse", "l1", "smooth_l1", "geodesic", "mpjpe")
 TERMS = ("outlier", "deviation", "match")
 QUANTITIES = {"vel": "velocity", "acc": "acceleration"}
-# Constant training dimensions have (near) zero std; deviation ignores them rather than divide.
-MIN_STD = 1e-8
 
 
 @dataclass
@@ -178,10 +182,19 @@ class MotionLoss(torch.nn.Module):
     """Total loss = base + kinematic terms. Inputs in radians (mm for "xyz"); returns (total, {name: value}).
 
     For the "xyz" representation the kinematic terms use position kinematics ("xyz": finite
-    differences) with `kinematic_stats` of positions; ``kin`` must be left at its default."""
+    differences) with `kinematic_stats` of positions; ``kin`` must be left at its default.
 
-    def __init__(self, cfg: LossConfig, kinematic_stats: dict, representation: str, num_joints: int):
+    constant: (J, 3) bool, the joint axes the kinematic terms leave out (PreparedData.constant_channels
+    for rotations); None leaves out none."""
+
+    def __init__(self, cfg: LossConfig, kinematic_stats: dict, representation: str, num_joints: int,
+                 constant: np.ndarray | torch.Tensor | None = None):
         super().__init__()
+        moving = torch.ones(num_joints, 3) if constant is None else \
+            1.0 - torch.as_tensor(np.asarray(constant), dtype=torch.float32)
+        if moving.shape != (num_joints, 3):
+            raise MotionpredError(f"constant channels: expected shape ({num_joints}, 3), got {tuple(moving.shape)}")
+        self.register_buffer("moving", moving)  # (J, 3): 1 where the kinematic terms count
         if representation == representations.POSITIONS:
             cfg = replace(cfg, **{name: _position_term(getattr(cfg, name), name) for name in TERMS
                                   if getattr(cfg, name) is not None})
@@ -238,6 +251,7 @@ class MotionLoss(torch.nn.Module):
             src_aa = representations.decode(src_feats[:, -2:], self.representation, self.num_joints)
             for name, quantity, weight, term in self.terms:
                 values, mask = kinematic_quantity(pred_aa, src_aa, term, quantity)
+                mask = mask * self.moving  # (B, T', J, 3): constant joint axes left out
                 if name == "match":
                     tgt_aa = representations.decode(tgt_feats, self.representation, self.num_joints)
                     true, _ = kinematic_quantity(tgt_aa, src_aa, term, quantity)
@@ -250,7 +264,7 @@ class MotionLoss(torch.nn.Module):
                 else:
                     mean = self._buf(name, term, quantity, "mean")
                     std = self._buf(name, term, quantity, "std")
-                    usable = std > MIN_STD
+                    usable = std > 0  # a moving channel always has some spread; guard the division
                     z = (values - mean).abs() / torch.where(usable, std, torch.ones_like(std))
                     penalty = F.relu(z - term.k) * usable
                 parts[f"{name}.{quantity}"] = weight * (penalty * mask).mean()

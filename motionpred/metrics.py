@@ -277,7 +277,7 @@ def _bounds(bounds: Mapping[str, tuple[ArrayLike, ArrayLike]], key: str,
 def plausibility(src_aa: ArrayLike, seq_aa: ArrayLike,
                  bounds: Mapping[str, tuple[ArrayLike, ArrayLike]], kind: str = "aa",
                  max_delta: float = kinematics.PAPER_MAX_DELTA,
-                 include_jump: bool = True) -> dict[str, float]:
+                 include_jump: bool = True, constant: ArrayLike | None = None) -> dict[str, float]:
     """How often a continuation moves outside the velocity / acceleration range of the data.
 
     src_aa: (N, S, J, 3) observed frames; seq_aa: (N, T, J, 3) a continuation of them (a
@@ -291,10 +291,15 @@ def plausibility(src_aa: ArrayLike, seq_aa: ArrayLike,
     transition counts: T velocities (needs S >= 1) and T accelerations (needs S >= 2). Without
     it, only inside the continuation: T-1 velocities and T-2 accelerations (the paper's loss).
 
+    constant: (J, 3) bool, joint axes that do not move in the training data (the normaliser's
+    rule: PreparedData.constant_channels); they are not counted. Their range is a single value or
+    a sliver (a velocity std of ~1e-6 rad), so any output that is not that constant to within
+    1e-6 would count as outside, whatever the motion.
+
     Returns plain floats:
     - "velocity", "acceleration": share of the counted values (over windows, frames, joints and
-      axes) outside [lo, hi]; nan if no value was counted; joint axes with lo == hi (never moving
-      in the training data) are not counted;
+      axes) outside [lo, hi]; nan if no value was counted; the `constant` joint axes and those
+      with lo == hi are not counted;
     - "jump": mean over windows and joints of the angle (radians) between the last observed
       frame and the first frame of the continuation;
     - "jump_aa": mean over windows, joints and axes of |aa_first - aa_last_observed| (radians; no
@@ -317,6 +322,12 @@ def plausibility(src_aa: ArrayLike, seq_aa: ArrayLike,
     num_joints = seq.shape[2]
     vel_lo, vel_hi = _bounds(bounds, "velocity", num_joints)
     acc_lo, acc_hi = _bounds(bounds, "acceleration", num_joints)
+    moving = torch.ones(num_joints, 3, dtype=torch.bool)
+    if constant is not None:
+        fixed = torch.as_tensor(np.asarray(constant, dtype=bool))
+        if tuple(fixed.shape) != (num_joints, 3):
+            raise ValueError(f"plausibility: constant must be ({num_joints}, 3), got {tuple(fixed.shape)}")
+        moving = ~fixed
 
     with torch.no_grad():
         if include_jump:
@@ -328,8 +339,8 @@ def plausibility(src_aa: ArrayLike, seq_aa: ArrayLike,
         last, first = src[:, -1], seq[:, 0]  # (N, J, 3)
         jump = rotations.geodesic_angle(rotations.aa_to_rotmat(last), rotations.aa_to_rotmat(first))
     return {
-        "velocity": _outside_share(vel, vel_ok, vel_lo, vel_hi),
-        "acceleration": _outside_share(acc, acc_ok, acc_lo, acc_hi),
+        "velocity": _outside_share(vel, vel_ok & moving, vel_lo, vel_hi),
+        "acceleration": _outside_share(acc, acc_ok & moving, acc_lo, acc_hi),
         "jump": float(jump.mean()),
         "jump_aa": float((first - last).abs().mean()),
     }

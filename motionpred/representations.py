@@ -76,8 +76,17 @@ def decode(feats: torch.Tensor, rep: str, num_joints: int) -> torch.Tensor:
     return rotations.rotmat_to_aa(decode_rotmat(feats, rep, num_joints))
 
 
-# Dimensions with a smaller training std are constant; they are scaled by 1 instead.
+# The one rule for constant dimensions: a training std below STD_FLOOR (radians for rotations,
+# mm for positions) means the dimension does not move in the training data (41 of the CMU
+# benchmark's 114 axis-angle channels). The normaliser scales such a dimension by 1 rather than
+# divide by ~0; the kinematic loss terms and the plausibility metric leave its joint axis out,
+# since a std of 1e-6 would turn a 1e-5 rad difference into a large z-score or an "outside".
 STD_FLOOR = 1e-4
+
+
+def constant_dims(std: np.ndarray) -> np.ndarray:
+    """(D,) training std -> (D,) bool: the dimensions that count as constant (std < STD_FLOOR)."""
+    return np.asarray(std, dtype=np.float64) < STD_FLOOR
 
 
 class Normalizer:
@@ -86,7 +95,7 @@ class Normalizer:
     def __init__(self, mean: np.ndarray | torch.Tensor, std: np.ndarray | torch.Tensor):
         self.mean = torch.as_tensor(np.asarray(mean), dtype=torch.float32)  # (D,)
         std = torch.as_tensor(np.asarray(std), dtype=torch.float32)
-        self.std = torch.where(std < STD_FLOOR, torch.ones_like(std), std)  # (D,)
+        self.std = torch.where(torch.from_numpy(constant_dims(std.numpy())), torch.ones_like(std), std)  # (D,)
 
     @classmethod
     def fit(cls, frames: torch.Tensor) -> "Normalizer":

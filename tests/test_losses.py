@@ -172,3 +172,109 @@ def test_base_losses_are_zero_at_the_ground_truth():
     for base in losses.BASE_LOSSES:
         total, _ = make_loss(base)(seq[:, 20:], seq[:, 20:], seq[:, :20])
         assert float(total) == pytest.approx(0.0, abs=1e-6), base
+
+
+# -- constant channels: one rule for the normaliser, the kinematic terms and the plausibility metric
+
+def _clips_with_still_channels(seed: int = 0) -> tuple[list[np.ndarray], np.ndarray]:
+    """Training clips (T, J, 3) in which joint 1's x and joint 3's z axes sit at a constant but
+    for float32 rounding jitter (std ~1e-7, as six CMU channels do), and their (J, 3) mask."""
+    rng = np.random.default_rng(seed)
+    clips = []
+    for _ in range(4):
+        t = np.arange(200)[:, None, None]
+        aa = 0.4 * np.sin(0.05 * t + rng.uniform(0, 6, (1, J, 3))) + 0.01 * rng.normal(size=(200, J, 3))
+        aa[:, 1, 0] = np.float32(0.3) + rng.normal(scale=1e-7, size=200)
+        aa[:, 3, 2] = np.float32(-1.2) + rng.normal(scale=1e-7, size=200)
+        clips.append(aa)
+    still = np.zeros((J, 3), dtype=bool)
+    still[1, 0] = still[3, 2] = True
+    return clips, still
+
+
+ALL_TERMS = ["mse+outlier:vel=1,acc=1", "mse+outlier:vel=1,acc=1,kin=rot", "mse+deviation:vel=1,acc=1",
+             "mse+deviation:vel=1,acc=1,k=1.5", "mse+deviation:vel=1,acc=1,kin=rot",
+             "mse+match:vel=1,acc=1", "mse+outlier:vel=1,acc=1,jump=0+deviation:vel=1,acc=1,jump=0"]
+
+
+def test_constant_channels_are_the_normalisers():
+    from motionpred import representations
+
+    clips, still = _clips_with_still_channels()
+    std = np.concatenate([c.reshape(len(c), -1) for c in clips]).std(0)  # (J*3,)
+    assert np.array_equal(representations.constant_dims(std).reshape(J, 3), still)
+    norm = representations.Normalizer(np.zeros(J * 3), std)
+    assert np.array_equal((norm.std.numpy() == 1.0).reshape(J, 3), still)
+
+
+@pytest.mark.parametrize("spec", ALL_TERMS)
+def test_noise_far_below_the_training_spread_scores_as_ground_truth(spec):
+    """Ground truth plus 1e-5 rad of noise (the training motion moves ~1e-2 rad a frame) must
+    score as the ground truth does; before the shared rule, the still channels' 1e-7 std made
+    the deviation term 40x larger for such noise."""
+    from motionpred.dataset import kinematic_statistics
+
+    clips, still = _clips_with_still_channels()
+    stats = kinematic_statistics(clips, 4.0)
+    loss = MotionLoss(parse_loss(spec), stats, "aa", J, constant=still).double()
+    truth = torch.from_numpy(np.stack([c[:40] for c in clips]))  # (B, 40, J, 3)
+    src, tgt = truth[:, :20].reshape(4, 20, -1), truth[:, 20:].reshape(4, 20, -1)
+    noisy = tgt + 1e-5 * torch.randn(tgt.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    _, exact = loss(tgt, tgt, src)
+    _, near = loss(noisy, tgt, src)
+    for name in exact:
+        if name == "mse":
+            continue
+        assert near[name].item() == pytest.approx(exact[name].item(), rel=0.05, abs=1e-3), name
+    # without the mask the deviation terms do blow up: the test can fail
+    if "deviation" in spec and "kin=rot" not in spec:
+        _, unmasked = MotionLoss(parse_loss(spec), stats, "aa", J).double()(noisy, tgt, src)
+        assert unmasked["deviation.velocity"] > 3 * exact["deviation.velocity"] + 0.1
+
+
+def test_plausibility_leaves_out_the_constant_channels():
+    from motionpred import metrics
+    from motionpred.dataset import kinematic_statistics
+
+    clips, still = _clips_with_still_channels()
+    pct = kinematic_statistics(clips, 4.0)["aa"]
+    bounds = {q: (np.asarray(pct[q]["percentiles"][1]), np.asarray(pct[q]["percentiles"][99]))
+              for q in ("velocity", "acceleration")}
+    truth = np.stack([c[:40] for c in clips])
+    src, tgt = truth[:, :20], truth[:, 20:]
+    noisy = tgt + 1e-5 * np.random.default_rng(2).normal(size=tgt.shape)
+    exact = metrics.plausibility(src, tgt, bounds, constant=still)
+    near = metrics.plausibility(src, noisy, bounds, constant=still)
+    for key in ("velocity", "acceleration"):
+        assert near[key] == pytest.approx(exact[key], abs=0.01), key
+    unmasked = metrics.plausibility(src, noisy, bounds)
+    assert unmasked["velocity"] > exact["velocity"] + 0.05  # two of 12 axes counted as "outside"
+
+
+def test_noise_on_real_cmu_scores_as_ground_truth(cmu_expmap_dir, tmp_path):
+    """The measurement of issue 12 on the real CMU files: before the shared rule, ground truth
+    plus 1e-4 rad raised the velocity deviation term from 0.22 to 8.4 and the plausibility
+    share from 0.013 to 0.09 (cmu-li validation windows)."""
+    from motionpred import evaluate, metrics
+    from motionpred.dataset import PrepareConfig, PreparedData, WindowDataset, prepare
+
+    out = tmp_path / "prepared"
+    prepare([cmu_expmap_dir / "train" / "walking"], out, PrepareConfig(src_len=20, tgt_len=10), progress=False)
+    data = PreparedData(out)
+    dset = WindowDataset(data, "validation" if len(WindowDataset(data, "validation")) else "train")
+    src, tgt = dset.batch(np.arange(min(len(dset), 200)))
+    src, tgt = src.double(), tgt.double()
+    noisy = tgt + 1e-4 * torch.randn(tgt.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    loss = MotionLoss(parse_loss("mse+deviation:vel=1,acc=1+outlier:vel=1,acc=1"), data.meta["kinematics"], "aa",
+                      data.num_joints, constant=data.constant_channels).double()
+    _, exact = loss(tgt, tgt, src)
+    _, near = loss(noisy, tgt, src)
+    for name in ("deviation.velocity", "deviation.acceleration", "outlier.velocity", "outlier.acceleration"):
+        assert near[name].item() == pytest.approx(exact[name].item(), rel=0.1, abs=1e-3), name
+    bounds = evaluate.plausibility_bounds(data)
+    shape = (len(src), -1, data.num_joints, 3)
+    p_exact = metrics.plausibility(src.reshape(shape).numpy(), tgt.reshape(shape).numpy(), bounds,
+                                   constant=data.constant_channels)
+    p_near = metrics.plausibility(src.reshape(shape).numpy(), noisy.reshape(shape).numpy(), bounds,
+                                  constant=data.constant_channels)
+    assert p_near["velocity"] == pytest.approx(p_exact["velocity"], abs=0.005)

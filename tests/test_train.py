@@ -224,3 +224,22 @@ def test_train_prints_zero_velocity_beside_the_best_and_warns_when_not_better(ti
     zero = next(line for line in out.splitlines() if line.startswith("zero-velocity:"))
     assert best.count("@") == zero.count("@") == 4
     assert "no better than repeating the last observed frame" in caplog.text
+
+
+def test_augmented_training_is_seeded_and_resumable(tiny_prepared, tmp_path):
+    """Time-reversed windows change what is learnt, the same seed reproduces it, and a resumed run
+    draws the same augmentation as an uninterrupted one."""
+    def augmented(epochs: int) -> Config:
+        cfg = config(tiny_prepared, "mlp", epochs=epochs)
+        cfg.data.augment = "reverse"
+        return cfg
+
+    train(augmented(2), tmp_path / "a", progress=False)
+    train(augmented(2), tmp_path / "b", progress=False)
+    train(config(tiny_prepared, "mlp", epochs=2), tmp_path / "plain", progress=False)
+    train(augmented(1), tmp_path / "part", progress=False)
+    train(augmented(2), tmp_path / "part", resume=True, progress=False)
+    a, b, plain, part = (records(tmp_path / n) for n in ("a", "b", "plain", "part"))
+    assert a[1]["train_loss"] == b[1]["train_loss"] == part[1]["train_loss"]
+    assert a[1]["val_mae"] == part[1]["val_mae"]
+    assert a[0]["train_loss"] != plain[0]["train_loss"]
