@@ -111,17 +111,30 @@ def test_aa_terms_equal_the_paper_formulas_on_random_data():
         pct = torch.tensor(stats["aa"][name]["percentiles"], dtype=torch.float64)
         expected = paper_outlier(values, pct[1], pct[99], f)
         assert torch.allclose(parts[f"outlier.{name}"], expected, atol=1e-12), name
+    # the deviation term, on motion without wraps (every |v|, |a| <= 4, where the paper's formula
+    # applies as written): equal to the paper's code, mean(|(v - mean) / std| * f)
+    small = pred * 0.1
+    small_vel = small[:, 1:] - small[:, :-1]
+    small_acc = small_vel[:, 1:] - small_vel[:, :-1]
+    assert bool((small_vel.abs() <= 4.0).all() and (small_acc.abs() <= 4.0).all())
     cfg = parse_loss(f"mse+deviation:vel={f},acc={f},jump=0")
+    parts = MotionLoss(cfg, stats, "aa", J).double()(flat(small), flat(small), flat(src))[1]
+    for name, values in (("velocity", small_vel), ("acceleration", small_acc)):
+        mean = torch.tensor(stats["aa"][name]["mean"], dtype=torch.float64)
+        std = torch.tensor(stats["aa"][name]["std"], dtype=torch.float64)
+        expected = paper_deviation(values, mean, std, f)
+        assert expected > 0.1  # the values do deviate: the comparison is not 0 == 0
+        assert torch.allclose(parts[f"deviation.{name}"], expected, atol=1e-12), name
+    # with wraps (|v| > 4): the paper's code zeroes them and then penalises the zero's deviation
+    # from the mean; here they are left out (contribute 0), the rest is the paper's formula
     parts = MotionLoss(cfg, stats, "aa", J).double()(flat(pred), flat(pred), flat(src))[1]
     for name, values in (("velocity", vel), ("acceleration", acc)):
         mean = torch.tensor(stats["aa"][name]["mean"], dtype=torch.float64)
         std = torch.tensor(stats["aa"][name]["std"], dtype=torch.float64)
-        # the paper's code zeroes wraps and then penalises them; ours leaves them out entirely
         mask = values.abs() <= 4.0
-        ours = (((values - mean).abs() / std) * f * mask).mean()
-        assert torch.allclose(parts[f"deviation.{name}"], ours, atol=1e-12), name
-        if bool(mask.all()):
-            assert torch.allclose(ours, paper_deviation(values, mean, std, f))
+        assert not bool(mask.all())
+        expected = (((values - mean) / std).abs() * f * mask).mean()
+        assert torch.allclose(parts[f"deviation.{name}"], expected, atol=1e-12), name
 
 
 def test_deviation_with_k_penalises_only_beyond_k_std():
