@@ -50,6 +50,8 @@ def _prepare_config(args: argparse.Namespace):
     from motionpred.dataset import PrepareConfig
 
     given = {name: getattr(args, name) for name in PREPARE_FIELDS if getattr(args, name) is not None}
+    if args.keep_rest_frame:
+        given["drop_rest_frame"] = False
     return PrepareConfig(**given, strict=args.strict)
 
 
@@ -59,6 +61,8 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     if args.protocol:
         fixed = [f"--{name.replace('_', '-')}" for name in PREPARE_FIELDS
                  if name not in PROTOCOL_PREPARE_FIELDS and getattr(args, name) is not None]
+        if args.keep_rest_frame:  # the published protocols keep every frame as their reference codes do
+            fixed.append("--keep-rest-frame")
         if fixed:
             raise MotionpredError(f"{', '.join(fixed)}: the {args.protocol} protocol fixes "
                                   f"{'it' if len(fixed) == 1 else 'them'}; only --src-len and --tgt-len may be given "
@@ -639,6 +643,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-window", type=int, help="evaluation window length (overrides the preset)")
     p.add_argument("--eval-stride", type=int, help="evaluation window stride (overrides the preset)")
     p.add_argument("--strict", action="store_true", help="fail on the first unreadable file")
+    p.add_argument("--keep-rest-frame", action="store_true", help="keep a file's first frame when it is a rest "
+                   "pose (by default it is dropped: every CMU exp-map file starts with one)")
     p.add_argument("--overwrite", action="store_true", help="write into an --out folder that is not a "
                    "prepared folder (only prepare's own files there are replaced; a prepared folder is "
                    "replaced without it)")

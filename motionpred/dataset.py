@@ -80,6 +80,7 @@ class PrepareConfig:
     eval_window: int | None = None  # overrides the preset's window length
     eval_stride: int | None = None  # overrides the preset's stride
     strict: bool = False  # fail on the first bad file instead of skipping it
+    drop_rest_frame: bool = True  # drop a file's first frame when it is a rest pose (is_rest_frame)
 
     def validate(self) -> "PrepareConfig":
         """Check every value; MotionpredError names the first bad one by its `motionpred prepare`
@@ -132,6 +133,9 @@ class PrepareConfig:
             fail("eval_stride", "an integer >= 1", self.eval_stride)
         if not isinstance(self.strict, bool):
             fail("strict", "true or false", self.strict)
+        if not isinstance(self.drop_rest_frame, bool):
+            raise MotionpredError(f"drop_rest_frame: expected true or false, got {self.drop_rest_frame!r} "
+                                  "(--keep-rest-frame sets it false)")
         return self
 
     def resolved_eval(self) -> tuple[int, int]:
@@ -154,6 +158,7 @@ class Clip:
     split: str
     action: str
     motion: Motion | None = field(default=None, repr=False)
+    first_frame: int = 0  # the source frame (after resampling) that is the clip's frame 0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -286,6 +291,25 @@ def _percentile_stats(values: np.ndarray, mask: np.ndarray | None) -> dict:
     return {"mean": mean.reshape(num_joints, 3).tolist(), "std": std.reshape(num_joints, 3).tolist(),
             "percentiles": pct.reshape(len(PERCENTILES), num_joints, 3).tolist(),
             "count": int(count.min())}
+
+
+# A first frame is a rest pose when at most this share of its rotation values is non-zero while
+# the next frame has at least REST_CONTRAST times as many. Every file of the CMU exp-map release
+# starts so (4 of 114 rotation values non-zero, then a real pose up to 2.6 rad away); a BVH that
+# opens on its T-pose (all zero) does too. Kept, that frame inflates the training split's
+# velocity std by a fifth (median over channels; benchmarks/rest_pose.py, docs/benchmarks.md).
+REST_NONZERO_SHARE = 0.1
+REST_CONTRAST = 3
+REST_ZERO = 1e-6  # |value| (rad) below this counts as zero
+
+
+def is_rest_frame(rotations: np.ndarray) -> bool:
+    """Whether frame 0 of a clip's rotations (T, J, 3) is a rest pose, not motion (see REST_NONZERO_SHARE)."""
+    if len(rotations) < 2:
+        return False
+    nonzero = (np.abs(rotations[:2].reshape(2, -1)) > REST_ZERO).sum(axis=1)  # (2,)
+    share = nonzero[0] / rotations[0].size
+    return bool(share <= REST_NONZERO_SHARE and nonzero[1] >= REST_CONTRAST * max(nonzero[0], 1))
 
 
 def kinematic_statistics(clips: Iterable[np.ndarray], max_delta: float) -> dict:
@@ -488,6 +512,9 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
                                       f"{', '.join(motion.skeleton.names[:4])}, ...) differs from the "
                                       f"first file's ({len(skeleton)} joints)")
             motion = motion.resample(cfg.fps)
+            if cfg.drop_rest_frame and is_rest_frame(motion.rotations):
+                motion = motion[1:]
+                clip.first_frame = 1
         except Exception as err:  # one bad file is skipped with its reason, whatever the reader raised
             if cfg.strict:
                 if isinstance(err, MotionpredError):
@@ -517,7 +544,7 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
         frames = aa.shape[0]
         jumps = jump_frames(clip.motion.rotations, cfg.max_jump)
         entry = {"name": clip.name, "source": clip.source, "split": clip.split, "action": clip.action,
-                 "start": offset, "frames": frames, "jump_frames": jumps.tolist()}
+                 "start": offset, "frames": frames, "jump_frames": jumps.tolist(), "first_frame": clip.first_frame}
         if clip.split == "train":
             total_train += len(train_starts(frames, window, np.zeros(0, dtype=np.int64)))
             kept_train += len(train_starts(frames, window, jumps))
@@ -553,6 +580,7 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
         "kinematics": kin,
         "has_translation": has_translation,
         "provenance": {"sources": sources_meta, "skipped": skipped},
+        "rest_frames_dropped": sum(c.first_frame for c in kept),
         "config": asdict(cfg),
     }
     arrays = {"rotations.npy": np.concatenate(rot_parts)}

@@ -62,7 +62,7 @@ TRAIN_CASES = [
     (["--device", "bogus"], "--device: expected auto, cpu, cuda, cuda:N or mps, got 'bogus'"),
     (["--device", "cuda:x"], "--device: expected auto, cpu, cuda, cuda:N or mps, got 'cuda:x'"),
     (["--device", "meta"], "--device: expected auto, cpu, cuda, cuda:N or mps, got 'meta'"),
-    (["--model", "nosuch"], "--model: expected one of mlp, rnn, seq2seq, st_attention, "),
+    (["--model", "nosuch"], "--model: expected one of gcn, mlp, rnn, seq2seq, st_attention, "),
     (["--loss", "bogus"], "--loss: unknown base loss 'bogus'"),
     (["--loss", "mse+outlier:vel=-1"], "--loss outlier.vel: expected a finite number >= 0, got -1.0"),
     (["--loss", "mse+deviation:acc=nan"], "--loss deviation.acc: expected a finite number >= 0, got nan"),

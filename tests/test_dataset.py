@@ -241,3 +241,42 @@ def test_prepare_real_cmu_benchmark(cmu_expmap_dir, tmp_path):
     assert len(data.windows("test")) > 100 and len(data.windows("validation")) > 100
     json.dumps(data.meta)  # plain JSON types only
     assert seconds < 30, f"prepare took {seconds:.1f} s"  # the benchmark checks the 5 s target
+    # every file of the release opens on a rest pose, and prepare drops it (cmu60)
+    assert data.meta["rest_frames_dropped"] == 96 and all(c["first_frame"] == 1 for c in data.clips)
+
+
+def test_the_rest_frame_is_dropped_and_can_be_kept(cmu_expmap_dir, tmp_path):
+    from motionpred.formats import expmap
+
+    src = tmp_path / "src"
+    for split in ("train", "test"):
+        (src / split / "walking").mkdir(parents=True)
+    for name, split in (("walking_1", "train"), ("walking_2", "train"), ("walking_1", "test")):
+        text = (cmu_expmap_dir / split / "walking" / f"{name}.txt").read_text()
+        (src / split / "walking" / f"{name}.txt").write_text(text)
+    rows = expmap.read(src / "train" / "walking" / "walking_1.txt").resample(60.0).rotations
+    assert ds.is_rest_frame(rows) and not ds.is_rest_frame(rows[1:])
+    cfg = PrepareConfig(src_len=20, tgt_len=10)
+    dropped = PreparedData(prepare([src], tmp_path / "dropped", cfg, progress=False).out)
+    kept = PreparedData(prepare([src], tmp_path / "kept", PrepareConfig(src_len=20, tgt_len=10, drop_rest_frame=False),
+                                progress=False).out)
+    assert [c["frames"] + 1 for c in dropped.clips] == [c["frames"] for c in kept.clips]
+    assert dropped.meta["rest_frames_dropped"] == 3 and kept.meta["rest_frames_dropped"] == 0
+    index = next(i for i, c in enumerate(dropped.clips) if c["name"] == "train/walking/walking_1")
+    np.testing.assert_array_equal(dropped.clip_array(index)[0], rows[1].astype(np.float32))
+    assert dropped.clips[index]["first_frame"] == 1
+    # the jump out of the rest pose inflated the velocity spread the kinematic losses are built from
+    std_kept = np.asarray(kept.kinematic_stats("aa", "velocity")["std"])
+    std_dropped = np.asarray(dropped.kinematic_stats("aa", "velocity")["std"])
+    moving = ~dropped.constant_channels
+    assert np.median(std_kept[moving] / std_dropped[moving]) > 1.05
+
+
+@pytest.mark.parametrize("first, second, rest", [
+    (np.zeros((4, 3)), np.full((4, 3), 0.3), True),  # a T-pose opening a BVH
+    (np.full((4, 3), 0.3), np.full((4, 3), 0.31), False),  # motion from the first frame
+    (np.zeros((4, 3)), np.zeros((4, 3)), False),  # a clip that starts still
+])
+def test_is_rest_frame(first, second, rest):
+    assert ds.is_rest_frame(np.stack([first, second, second])) is rest
+    assert ds.is_rest_frame(first[None]) is False  # one frame: nothing to compare with

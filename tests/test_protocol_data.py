@@ -572,6 +572,9 @@ def test_prepare_protocol_refuses_fps(tmp_path, capsys):
     out = tmp_path / "out"
     fails(capsys, ["prepare", str(src), "--protocol", "cmu-li", "--fps", "30", "--out", str(out), "-q"],
           "--fps: the cmu-li protocol fixes it", "only --src-len and --tgt-len")
+    # the published protocols keep every frame, rest pose included, as their reference codes do
+    fails(capsys, ["prepare", str(src), "--protocol", "cmu-li", "--keep-rest-frame", "--out", str(out), "-q"],
+          "--keep-rest-frame: the cmu-li protocol fixes it")
     assert not out.exists()
 
 
