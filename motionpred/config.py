@@ -115,6 +115,10 @@ class Config:
                            "(rotations do not mirror on every skeleton)", d.augment)
         _check_model(self.model, check)
         check.choice("loss.base", self.loss.base, losses.BASE_LOSSES)
+        check.choice("loss.space", self.loss.space, losses.BASE_SPACES)
+        if self.loss.space == "zscore" and self.loss.base not in ("mse", "l1", "smooth_l1"):
+            check.fail("loss.space", "values for the geodesic and mpjpe losses (zscore is for mse, l1, smooth_l1)",
+                       self.loss.space)
         for name in losses.TERMS:
             term = getattr(self.loss, name)
             if term is None:

@@ -1,9 +1,11 @@
 """Base losses and the paper's kinematic terms (deviation and outlier).
 
 A loss is given as a spec string, e.g. ``mse``, ``mse+outlier:vel=0.1,acc=0.1`` or
-``l1+deviation:vel=0.1,k=1.5+outlier:acc=0.05,kin=rot``. Base losses: ``mse``, ``l1``,
-``smooth_l1`` (on the model's de-normalised output, i.e. radians for axis-angle) and ``geodesic``
-(mean rotation angle between predicted and true joint rotations, Gui et al. 2018).
+``l1+deviation:vel=0.1,k=1.5+outlier:acc=0.05,kin=rot``, or a preset name (``PRESETS``: the
+paper's settings, ``paper-outlier`` ...). Base losses: ``mse``, ``l1``, ``smooth_l1`` (on the
+model's de-normalised output, i.e. radians for axis-angle; ``mse:space=zscore`` on its z-scored
+output, as the paper's code), ``geodesic`` (mean rotation angle between predicted and true joint
+rotations, Gui et al. 2018) and ``mpjpe``.
 
 Kinematic terms act on the predicted axis-angle in radians, with statistics of the training split
 in the same units (the paper's code compared normalised outputs with radian statistics; this
@@ -44,6 +46,19 @@ from motionpred import kinematics, representations, rotations
 from motionpred.errors import MotionpredError
 
 BASE_LOSSES = ("mse", "l1", "smooth_l1", "geodesic", "mpjpe")
+# where the mse / l1 / smooth_l1 base loss compares: the representation's values (radians, mm:
+# motionpred's default) or the model's z-scored output (the paper's code: MSE on z-scores)
+BASE_SPACES = ("values", "zscore")
+# The paper's settings by name (NOTES.md: its code's formulas; its Table 2 factors f = 0.1, the
+# outlier factor inside the square, so weight f^2 = 0.01; differences only inside the prediction;
+# MSE on the z-scored output). Their kinematic terms compare radians with radian statistics, as
+# motionpred's do: the paper's code applied them to z-scored outputs, a unit mismatch not copied.
+PRESETS = {
+    "paper-mse": "mse:space=zscore",
+    "paper-deviation": "mse:space=zscore+deviation:vel=0.1,jump=0",  # seq2seq + deviation, f = 0.1
+    "paper-outlier": "mse:space=zscore+outlier:vel=0.01,jump=0",  # seq2seq + outlier, f = 0.1
+    "paper-outlier-acc": "mse:space=zscore+outlier:vel=0.01,acc=0.01,jump=0",  # attention, f = (0.1, 0.1)
+}
 TERMS = ("outlier", "deviation", "match")
 QUANTITIES = {"vel": "velocity", "acc": "acceleration"}
 
@@ -62,7 +77,8 @@ class TermConfig:
 
 @dataclass
 class LossConfig:
-    base: str = "mse"  # mse | l1 | smooth_l1 | geodesic
+    base: str = "mse"  # mse | l1 | smooth_l1 | geodesic | mpjpe
+    space: str = "values"  # mse/l1/smooth_l1 on the "values" (radians, mm) or on the "zscore"d output
     outlier: TermConfig | None = None  # the paper's percentile-bound term
     deviation: TermConfig | None = None  # the paper's mean/std term
     match: TermConfig | None = None  # velocity/acceleration against the ground truth's (siMLPe's velocity loss)
@@ -70,13 +86,23 @@ class LossConfig:
 
 def parse_loss(spec: str) -> LossConfig:
     """``mse+outlier:vel=0.1,acc=0.1`` -> LossConfig. Unknown names and keys raise, listing the known."""
+    spec = PRESETS.get(spec.strip(), spec)
     parts = [p.strip() for p in spec.split("+") if p.strip()]
     if not parts:
         raise MotionpredError("empty loss spec; e.g. 'mse' or 'mse+outlier:vel=0.1,acc=0.1'")
-    base = parts[0]
+    base, _, base_args = parts[0].partition(":")
     if base not in BASE_LOSSES:
-        raise MotionpredError(f"unknown base loss {base!r} in {spec!r}; known: {', '.join(BASE_LOSSES)}")
+        raise MotionpredError(f"unknown base loss {base!r} in {spec!r}; known: {', '.join(BASE_LOSSES)} "
+                              f"(or a preset: {', '.join(PRESETS)})")
     cfg = LossConfig(base=base)
+    for item in filter(None, (a.strip() for a in base_args.split(","))):
+        key, eq, value = item.partition("=")
+        if key.strip() != "space" or not eq:
+            raise MotionpredError(f"base loss {base!r}: expected space=values or space=zscore, got {item!r}")
+        if value.strip() not in BASE_SPACES:
+            raise MotionpredError(f"base loss {base!r}: space must be one of {', '.join(BASE_SPACES)}, "
+                                  f"got {value.strip()!r}")
+        cfg.space = value.strip()
     for part in parts[1:]:
         name, _, args = part.partition(":")
         if name not in TERMS:
@@ -116,7 +142,7 @@ def set_term_value(term: TermConfig, key: str, value, where: str = "loss term") 
 
 def loss_spec(cfg: LossConfig) -> str:
     """The spec string of a LossConfig (its inverse), showing only non-default keys."""
-    out = [cfg.base]
+    out = [cfg.base if cfg.space == "values" else f"{cfg.base}:space={cfg.space}"]
     default = TermConfig()
     for name in TERMS:
         term = getattr(cfg, name)
@@ -185,11 +211,22 @@ class MotionLoss(torch.nn.Module):
     differences) with `kinematic_stats` of positions; ``kin`` must be left at its default.
 
     constant: (J, 3) bool, the joint axes the kinematic terms leave out (PreparedData.constant_channels
-    for rotations); None leaves out none."""
+    for rotations); None leaves out none. scale: (D,) the normaliser's std, by which the base loss
+    divides the differences when ``cfg.space == "zscore"`` (required then)."""
 
     def __init__(self, cfg: LossConfig, kinematic_stats: dict, representation: str, num_joints: int,
-                 constant: np.ndarray | torch.Tensor | None = None):
+                 constant: np.ndarray | torch.Tensor | None = None, scale: np.ndarray | torch.Tensor | None = None):
         super().__init__()
+        if cfg.space not in BASE_SPACES:
+            raise MotionpredError(f"loss space must be one of {', '.join(BASE_SPACES)}, got {cfg.space!r}")
+        if cfg.space == "zscore":
+            if cfg.base not in ("mse", "l1", "smooth_l1"):
+                raise MotionpredError(f"loss {cfg.base}: space=zscore is for mse, l1 and smooth_l1")
+            if scale is None:
+                raise MotionpredError("loss space=zscore needs the normaliser's std (scale)")
+            self.register_buffer("inv_scale", 1.0 / torch.as_tensor(np.asarray(scale), dtype=torch.float32))
+        else:
+            self.inv_scale = None
         moving = torch.ones(num_joints, 3) if constant is None else \
             1.0 - torch.as_tensor(np.asarray(constant), dtype=torch.float32)
         if moving.shape != (num_joints, 3):
@@ -230,6 +267,8 @@ class MotionLoss(torch.nn.Module):
 
     def base_loss(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor) -> torch.Tensor:
         base = self.cfg.base
+        if self.inv_scale is not None:  # z-scores: (x - mean) / std, whose differences are these
+            pred_feats, tgt_feats = pred_feats * self.inv_scale, tgt_feats * self.inv_scale
         if base == "mse":
             return F.mse_loss(pred_feats, tgt_feats)
         if base == "l1":

@@ -319,7 +319,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
                           name=cfg.model.name).to(device)
     kinematic_stats = data.position_kinematics() if positions else data.meta["kinematics"]
     loss_fn = MotionLoss(cfg.loss, kinematic_stats, rep, num_joints,
-                         constant=None if positions else data.constant_channels).to(device)
+                         constant=None if positions else data.constant_channels,
+                         scale=normalizer.std.cpu().numpy()).to(device)
     source = window_source(rep)
 
     train_set = WindowDataset(data, "train", stride=cfg.data.train_stride, source=source)

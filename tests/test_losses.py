@@ -291,3 +291,31 @@ def test_noise_on_real_cmu_scores_as_ground_truth(cmu_expmap_dir, tmp_path):
     p_near = metrics.plausibility(src.reshape(shape).numpy(), noisy.reshape(shape).numpy(), bounds,
                                   constant=data.constant_channels)
     assert p_near["velocity"] == pytest.approx(p_exact["velocity"], abs=0.005)
+
+
+# -- the paper's settings by name ----------------------------------------------------------------
+
+def test_presets_are_the_papers_settings():
+    cfg = parse_loss("paper-outlier-acc")
+    assert cfg.base == "mse" and cfg.space == "zscore"
+    assert cfg.outlier == TermConfig(vel=0.01, acc=0.01, jump=False)  # f = 0.1 inside the square
+    assert parse_loss("paper-deviation").deviation == TermConfig(vel=0.1, jump=False)  # f outside, k = 0
+    for name, spec in losses.PRESETS.items():
+        assert parse_loss(losses.loss_spec(parse_loss(name))) == parse_loss(spec)
+    with pytest.raises(MotionpredError, match="space must be one of values, zscore"):
+        parse_loss("mse:space=radians")
+    with pytest.raises(MotionpredError, match="or a preset: paper-mse"):
+        parse_loss("paper")
+
+
+def test_zscore_base_is_the_mse_of_the_normalised_output():
+    rng = torch.Generator().manual_seed(3)
+    std = torch.rand(J * 3, generator=rng, dtype=torch.float64) + 0.1
+    mean = torch.randn(J * 3, generator=rng, dtype=torch.float64)
+    pred, tgt = (torch.randn(2, 6, J * 3, generator=rng, dtype=torch.float64) for _ in range(2))
+    loss = MotionLoss(parse_loss("paper-mse"), fake_stats(), "aa", J, scale=std.numpy()).double()
+    total, parts = loss(pred, tgt, tgt[:, :2])
+    expected = (((pred - mean) / std - (tgt - mean) / std) ** 2).mean()
+    torch.testing.assert_close(total, expected)
+    with pytest.raises(MotionpredError, match="needs the normaliser's std"):
+        MotionLoss(parse_loss("paper-mse"), fake_stats(), "aa", J)
