@@ -77,8 +77,8 @@ def decode(feats: torch.Tensor, rep: str, num_joints: int) -> torch.Tensor:
 
 
 # The one rule for constant dimensions: a training std below STD_FLOOR (radians for rotations,
-# mm for positions) means the dimension does not move in the training data (41 of the CMU
-# benchmark's 114 axis-angle channels). The normaliser scales such a dimension by 1 rather than
+# mm for positions) means the dimension does not move in the training data (47 of the CMU
+# training files' 114 axis-angle channels). The normaliser scales such a dimension by 1 rather than
 # divide by ~0; the kinematic loss terms and the plausibility metric leave its joint axis out,
 # since a std of 1e-6 would turn a 1e-5 rad difference into a large z-score or an "outside".
 STD_FLOOR = 1e-4
