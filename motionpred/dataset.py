@@ -597,8 +597,11 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
 # ----------------------------------------------------------------------------------------------
 # prepare for a named benchmark protocol
 
-# Validation windows of a protocol folder start every this many frames.
+# Validation windows of a protocol folder start every this many frames: in its validation files,
+# and in the validation tails cut from training files (a protocol without a validation split),
+# which are short (cmu-li: 10 % of an action's frames), so every window start is taken there.
 PROTOCOL_VALIDATION_STRIDE = 5
+VALIDATION_TAIL_STRIDE = 1
 
 
 def _position_statistics(clips: Iterable[np.ndarray]) -> dict:
@@ -741,14 +744,15 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
                 trans_parts.append(trans[first:last].astype(np.float32))
             offset += last - first
 
-    # test windows of every rule; validation windows every PROTOCOL_VALIDATION_STRIDE frames
+    # test windows of every rule; validation windows every val_stride frames
+    val_stride = VALIDATION_TAIL_STRIDE if protocol.validation_tail else PROTOCOL_VALIDATION_STRIDE
     test_files = [(i, c["action"], c["subaction"], c["frames"]) for i, c in enumerate(clip_meta) if c["split"] == "test"]
     rule_windows = {}
     for rule in protocol.window_rules:
         pairs = protocol_windows.rule_windows(name, rule.name, test_files, src_len, tgt_len)
         rule_windows[rule.name] = [[int(f), int(s)] for f, s in pairs]
     validation = [[i, int(s)] for i, c in enumerate(clip_meta) if c["split"] == "validation"
-                  for s in eval_starts(c["frames"], window, PROTOCOL_VALIDATION_STRIDE)]
+                  for s in eval_starts(c["frames"], window, val_stride)]
     total_train = sum(len(eval_starts(c["frames"], window, 1)) for c in clip_meta if c["split"] == "train")
 
     # statistics of the training split, in float64 over the float32 values training reads
@@ -769,8 +773,9 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
         "label_ms_per_frame": protocol.label_ms_per_frame, "real_ms_per_frame": protocol.real_ms_per_frame,
         "windows": rule_windows, "xyz_joints": list(fill.used), "position_units": "mm",
         "validation": (f"the last {protocol.validation_tail:.0%} of each action's training frames (at least one "
-                       f"window), from its longest training file; windows every {PROTOCOL_VALIDATION_STRIDE} frames") if protocol.validation_tail else
-                      f"the protocol's validation files, windows every {PROTOCOL_VALIDATION_STRIDE} frames",
+                       f"window), from its longest training file; windows every {val_stride} frame"
+                       f"{'s' if val_stride > 1 else ''}") if protocol.validation_tail else
+                      f"the protocol's validation files, windows every {val_stride} frames",
         "missing": _missing_actions(protocol, clip_meta), "ignored_files": ignored,
     }
     if protocol.file_format == "expmap":
@@ -779,7 +784,7 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
         "format": META_FORMAT, "format_version": META_VERSION,
         "fps": protocol.fps, "src_len": src_len, "tgt_len": tgt_len, "max_jump": kinematics.PAPER_MAX_DELTA,
         "representation": "aa", "skeleton": skeleton.to_dict(),
-        "eval_windowing": {"name": f"protocol:{name}", "window": window, "stride": PROTOCOL_VALIDATION_STRIDE},
+        "eval_windowing": {"name": f"protocol:{name}", "window": window, "stride": val_stride},
         "clips": clip_meta,
         "eval_windows": {"validation": validation, "test": rule_windows[protocol.window_rules[0].name]},
         "train_windows": {"stride1_total": total_train, "stride1_kept": total_train, "dropped_jump": 0},

@@ -209,12 +209,22 @@ def evaluate(predictor: Predictor, data: PreparedData, split: str = "test", hori
 def validation_mpjpe(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int = 256,
                      bf16: bool = False) -> dict[str, float]:
     """A position model's per-frame error on a dataset of positions (mm, mean over its joints
-    and windows): at the default horizons, and "mean" over all predicted frames (used every
-    epoch; the protocol's filled, all-joint MPJPE is `evaluate_protocol`'s)."""
+    and windows): at the default horizons, "mean" over all predicted frames and windows, and, in
+    a protocol folder, "scored_mean": the mean over the actions the protocol's tables score (those
+    with test files) of each action's mean, as the tables average actions. Used every epoch; the
+    protocol's filled, all-joint MPJPE is `evaluate_protocol`'s."""
     p = run_model(predictor, dset, batch_size, bf16=bf16)
-    per_frame = metrics.mpjpe_per_frame(p.pred, p.tgt).mean  # (T,)
+    errors = metrics.mpjpe_per_frame(p.pred, p.tgt)
+    per_frame = errors.mean  # (T,)
     out = {str(h): float(per_frame[h - 1]) for h in default_horizons(p.pred.shape[1])}
     out["mean"] = float(per_frame.mean())
+    if data.protocol:
+        unscored = set(data.protocol.get("missing", {}).get("test", []))
+        actions = np.asarray(dset.actions())
+        per_window = errors.per_window.mean(axis=1)  # (N,)
+        means = [per_window[actions == a].mean() for a in sorted(set(actions) - unscored)]
+        if means:
+            out["scored_mean"] = float(np.mean(means))
     return out
 
 

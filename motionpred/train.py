@@ -339,8 +339,14 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
     horizons = default_horizons(data.tgt_len)
-    # the checkpoint is chosen on: MAE at the last horizon; for position models the MPJPE over all frames
+    # the checkpoint is chosen on: MAE at the last horizon; for position models the MPJPE over all
+    # frames, in a protocol folder averaged over the scored actions as the tables are (cmu-li's
+    # validation tails are 81 % basketball_signal and directing_traffic, which have no test file)
     val_key, score_key = ("val_mpjpe", "mean") if positions else ("val_mae", str(horizons[-1]))
+    if positions and data.protocol and len(val_set):
+        scored = set(val_set.actions()) - set(data.protocol.get("missing", {}).get("test", []))
+        if scored:
+            score_key = "scored_mean"
     validate = validation_mpjpe if positions else validation_mae
     # history: the metrics.jsonl records, kept in the checkpoint so the two always agree
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": None, "bad_epochs": 0, "history": []}

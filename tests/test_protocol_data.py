@@ -257,7 +257,8 @@ def test_cmu_li_validation_is_the_tail_of_each_actions_longest_training_file(cmu
         np.testing.assert_allclose(clip_rotations(cmu_li, index)[0],
                                    cmu_rows[key][CMU_STEP * clip["first_frame"], 3:].reshape(-1, 3), atol=1e-6)
     windows = cmu_li.windows("validation")
-    assert len(windows)
+    # every window start of each tail (they are short: a tenth of the action's frames)
+    assert len(windows) == sum(clip["frames"] - window + 1 for _, clip in val)
     for c, s in windows:
         clip = cmu_li.clips[int(c)]
         assert clip["split"] == "validation" and 0 <= s and s + window <= clip["frames"]
@@ -630,3 +631,33 @@ def test_train_xyz_mlp_then_evaluate_protocol_json(h36m, tmp_path, capsys):
         assert set(table["mean"]) == set(report["label_ms"]) == set(table["zero_velocity"]["mean"])
         assert all(np.isfinite(list(table["mean"].values())))
         assert sorted(table["per_action"]) == ["eating", "walking"]
+
+
+def test_position_checkpoints_are_chosen_on_the_scored_actions(h36m, tmp_path):
+    """Validation is averaged per action over the actions the tables score, as the tables are:
+    here smoking, which has no complete S5 test pair, is left out of "scored_mean"."""
+    from motionpred.dataset import WindowDataset
+    from motionpred.evaluate import validation_mpjpe, zero_velocity_predictor
+
+    assert "smoking" in h36m.protocol["missing"]["test"]  # with the 12 actions not written at all
+    val = WindowDataset(h36m, "validation", source="positions")
+    scores = validation_mpjpe(zero_velocity_predictor(h36m, "xyz"), val, h36m)
+    src, tgt = val.batch(np.arange(len(val)))
+    joints = len(h36m.xyz_joints)
+    last = src[:, -1:].reshape(len(val), 1, joints, 3).numpy()
+    err = np.linalg.norm(tgt.reshape(len(val), -1, joints, 3).numpy() - last, axis=-1).mean(axis=(1, 2))  # (N,)
+    actions = np.asarray(val.actions())
+    assert {"walking", "eating", "smoking"} <= set(actions)
+    expected = np.mean([err[actions == a].mean() for a in ("eating", "walking")])
+    assert scores["scored_mean"] == pytest.approx(expected, rel=1e-5)
+    assert scores["mean"] == pytest.approx(err.mean(), rel=1e-5) and scores["mean"] != scores["scored_mean"]
+    from motionpred.config import Config
+    from motionpred.train import train
+
+    cfg = Config()
+    cfg.data.path, cfg.data.representation, cfg.data.train_stride = str(h36m.root), "xyz", 10
+    cfg.model.name, cfg.model.params = "mlp", {"num_blocks": 2}
+    cfg.loss.base = "mpjpe"
+    cfg.train.epochs, cfg.train.batch_size, cfg.train.tensorboard, cfg.train.device = 1, 128, False, "cpu"
+    result = train(cfg, tmp_path / "run", progress=False)
+    assert result.score_key == "scored_mean" and set(result.baseline_mae) >= {"mean", "scored_mean"}
