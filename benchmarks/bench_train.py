@@ -120,7 +120,9 @@ TARGET_SEQ2SEQ_SPEEDUP = 4.0  # motionpred seq2seq windows/s / fairmotion's, tea
 TARGET_ST_FLOAT32 = 60.0  # st_attention (paper size) training windows/s, float32
 TARGET_ST_BF16 = 150.0  # ... with bf16 autocast
 TARGET_ST_LATENCY_MS = 5.0  # st_attention median latency of one window
-TARGET_MLP_SHARE = 0.40  # mlp training FLOP/s over the matmul rate of its dtype, every shape
+# the 3D benchmark's models (issue 11): training FLOP/s over the matmul rate of its dtype, every shape
+TARGET_MATMUL_SHARE = 0.40
+SHARE_MODELS = ("mlp", "gcn")
 
 
 @dataclass
@@ -609,12 +611,12 @@ def targets(seq2seq: dict | None, training: list[dict] | None, latency: list[dic
                 return r["windows_per_s"]
         return None
 
-    def mlp_shares() -> list[dict]:
+    def matmul_shares() -> list[dict]:
         return [row(f"{r['model']} training, {r['dtype']}: share of its dtype's matmul rate",
-                    f">= {100 * TARGET_MLP_SHARE:g}%",
+                    f">= {100 * TARGET_MATMUL_SHARE:g}%",
                     None if r["share_of_matmul"] is None else 100 * r["share_of_matmul"],
-                    lambda v: v >= 100 * TARGET_MLP_SHARE, "%")
-                for r in training or [] if r["name"] == "mlp" and not r.get("attributes")]
+                    lambda v: v >= 100 * TARGET_MATMUL_SHARE, "%")
+                for r in training or [] if r["name"] in SHARE_MODELS and not r.get("attributes")]
 
     speedup = (seq2seq or {}).get("speedup", {}).get(f"{fairmotion_first_epoch_ratio():g}")
     def st_latency(dtype: str) -> float | None:
@@ -635,7 +637,7 @@ def targets(seq2seq: dict | None, training: list[dict] | None, latency: list[dic
         row("st_attention latency, one window (median), bf16 weights (Predictor.inference_copy)",
             f"<= {TARGET_ST_LATENCY_MS:g} ms", st_latency("bfloat16 weights"),
             lambda v: v <= TARGET_ST_LATENCY_MS, "ms"),
-        *mlp_shares(),
+        *matmul_shares(),
     ]
 
 

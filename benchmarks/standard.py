@@ -101,7 +101,8 @@ def finished_run(run: Path, cfg: Config) -> bool:
 
 def train_recipe(name: str, cfg: Config, run: Path, reuse: bool) -> dict:
     history_file = run / "metrics.jsonl"
-    if reuse and finished_run(run, cfg):
+    reused = reuse and finished_run(run, cfg)
+    if reused:
         progress(f"{name}: reusing {run}")
     else:
         progress(f"{name}: training for at most {cfg.train.max_minutes:g} min into {run}")
@@ -110,7 +111,17 @@ def train_recipe(name: str, cfg: Config, run: Path, reuse: bool) -> dict:
     best = load_checkpoint(run / "last.pt")["train_state"]["best"]
     return {"run": str(run), "epochs": len(history), "best_epoch": best["epoch"], "best_validation": best["val_mae"],
             "steps": history[-1]["step"], "train_minutes": history[-1]["elapsed_s"] / 60.0,
-            "windows_per_s": float(np.median([r["windows_per_s"] for r in history])), "parameters": None}
+            "windows_per_s": float(np.median([r["windows_per_s"] for r in history])), "parameters": None,
+            "reused": reused, "selected_on": _selected_on(history)}
+
+
+def _selected_on(history: list[dict]) -> str:
+    """Which validation number chose best.pt, read from the run's records (runs trained before
+    the scored-actions rule have no "scored_mean")."""
+    last = history[-1]
+    if "val_mpjpe" in last:
+        return "scored_mean" if "scored_mean" in last["val_mpjpe"] else "mean"
+    return "mae at the last horizon"
 
 
 def compare(report: dict) -> dict | None:
@@ -185,8 +196,9 @@ def markdown(result: dict) -> str:
              "all 38 joints (25 predicted; duplicates and static joints filled as the protocol says), per action, "
              "then the mean over actions. PGBIG observes 10 frames; our models observe 50, so their windows start "
              "40 frames later in each file: the predicted frames are PGBIG's from frame 50 on.",
-             f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}), "
-             "or the last one of the run (rows marked `(last epoch)`). "
+             f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}; "
+             "a position model's on the mean over the scored actions, an angle model's on the MAE at the last "
+             "horizon), or the last one of the run (rows marked `(last epoch)`). "
              "The reference CMU scripts define no validation split; which epoch PGBIG's released numbers come from "
              "could not be checked here.", ""]
     lines += summary(result)
@@ -201,7 +213,9 @@ def markdown(result: dict) -> str:
                   f"Recipe: `{json.dumps(RECIPES[model['recipe_name']], sort_keys=True)}`. Trained "
                   f"{t['train_minutes']:.1f} min, {t['epochs']} epochs ({t['steps']} steps, median "
                   f"{t['windows_per_s']:.0f} windows/s), {t['parameters']} parameters; best validation epoch "
-                  f"{t['best_epoch']}; {scored}.", ""]
+                  f"{t['best_epoch']} (by the validation {t.get('selected_on', 'mean')}); {scored}."
+                  + (" Reused: this run was trained by the code of an earlier commit (its earlier report is in "
+                     "this file's git history)." if t.get("reused") else ""), ""]
         main = rep["tables"][MAIN_TABLE]
         labels = rep["label_ms"]
         lines += [f"### 3d-all (mm) per action", "",
