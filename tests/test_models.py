@@ -341,25 +341,9 @@ def test_dct_matrix_is_orthonormal_and_matches_scipy():
     np.testing.assert_allclose(dct.numpy(), expected, atol=1e-6)
 
 
-def test_mlp_uses_only_the_last_input_frames():
-    model = models.build("mlp", 5, 3, 30, 6, num_blocks=2, input_frames=10).eval()
-    randomize_zero_tensors(model)
-    src = torch.randn(2, 30, 15)
-    early_changed = src.clone()
-    early_changed[:, :20] += 1.0
-    with torch.no_grad():
-        torch.testing.assert_close(model(src), model(early_changed))
-
-
-def test_mlp_default_parameter_count_is_simlpe_sized():
-    count = parameter_count(models.build("mlp", 24, 3, 120, 24))
-    assert 0.1e6 <= count <= 0.2e6, count
-
-
-# -- gcn -----------------------------------------------------------------------------------------
-
-def test_gcn_uses_only_the_last_input_frames():
-    model = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1, input_frames=10).eval()
+@pytest.mark.parametrize("name, hparams", [("mlp", {"num_blocks": 2}), ("gcn", {"hidden": 16, "num_blocks": 1})])
+def test_dct_models_use_only_the_last_input_frames(name, hparams):
+    model = models.build(name, 5, 3, 30, 6, input_frames=10, **hparams).eval()
     randomize_zero_tensors(model)
     src = torch.randn(2, 30, 15)
     early_changed = src.clone()
@@ -368,6 +352,13 @@ def test_gcn_uses_only_the_last_input_frames():
         torch.testing.assert_close(model(src), model(early_changed))
         assert not torch.allclose(model(src), src[:, -1:].expand(2, 6, 15))  # it does predict
 
+
+def test_mlp_default_parameter_count_is_simlpe_sized():
+    count = parameter_count(models.build("mlp", 24, 3, 120, 24))
+    assert 0.1e6 <= count <= 0.2e6, count
+
+
+# -- gcn -----------------------------------------------------------------------------------------
 
 def test_gcn_truncated_dct_is_the_low_frequency_projection():
     """With K < N + T coefficients an untrained model (zero output layer) returns the padded
