@@ -2,21 +2,23 @@
 
 A grid is a list of axes ``key=v1,v2,...`` whose keys are config overrides as ``--set`` takes them
 (``model.hidden``, ``optim.lr``, ``loss.outlier.vel``, ...). Every combination of one value per
-axis is trained with `train.train` from the same base config into ``SWEEP_DIR/<slug>/``, where the
-slug names the combination (``hidden-64_heads-2``), then its ``best.pt`` is scored on the
-validation and test splits. The sweep folder holds
+axis is a cell of `motionpred.runner`: trained from the same base config into
+``SWEEP_DIR/<slug>/``, where the slug names the combination (``hidden-64_heads-2``), then its
+``best.pt`` is scored on the validation and test splits. The sweep folder holds
 
 - ``sweep.json``   the base config and the grid (a later call must use the same base config);
-- ``<slug>/``      a training run, plus ``train.json`` (how training ended) and ``result.json``
-                   (the values and the scores), each written when that step has finished;
+- ``<slug>/``      a training run, plus the runner's ``train.json`` (how training ended) and
+                   ``result.json`` (the values, the scores, the git commit that trained it),
+                   each written when that step has finished;
 - ``baseline.json`` zero-velocity's scores on the same splits;
 - ``summary.csv``, ``summary.md``, ``summary.json``: one row per finished combination, sorted by
   validation MAE at the last horizon (24 frames on the benchmark), best first;
 - ``sweep.png``    the metric against each swept value (`plots.plot_sweep`).
 
-Resumable: a combination with a ``result.json`` is not trained again, one killed during training
-resumes from its ``last.pt``, and one killed before its first checkpoint starts over. A grid can
-grow between calls (new values of the same keys are new combinations, and the summary covers every
+Resumable under the runner's one rule: a finished combination is reused, one killed during
+training resumes from its ``last.pt``, one killed before its first checkpoint starts over, and a
+combination folder run with another configuration is an error naming the keys. A grid can grow
+between calls (new values of the same keys are new combinations, and the summary covers every
 finished one); the keys and the base config cannot change.
 """
 
@@ -25,7 +27,6 @@ from __future__ import annotations
 import csv
 import io
 import itertools
-import json
 import logging
 import os
 import re
@@ -33,18 +34,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-from motionpred import models, representations
+from motionpred import models, representations, runner
 from motionpred._io import LOCK_NAME, TEMPORARY_NAME, atomic_write_text, folder_lock, make_parent_folder
 from motionpred.config import Config, apply_override, parse_value
 from motionpred.dataset import PreparedData, WindowDataset
-from motionpred.errors import MotionFileError, MotionpredError
+from motionpred.errors import MotionpredError
+from motionpred.runner import read_json, write_json
 from motionpred.tables import format_table
 
 log = logging.getLogger(__name__)
 
 SWEEP_FILE = "sweep.json"
-TRAIN_FILE = "train.json"
-RESULT_FILE = "result.json"
 BASELINE_FILE = "baseline.json"
 SUMMARY_STEM = "summary"
 PLOT_FILE = "sweep.png"
@@ -134,28 +134,6 @@ def _check_builds(cfg: Config, data: PreparedData, name: str) -> None:
         raise MotionpredError(f"combination {name}: model {cfg.model.name!r}: {err}") from None
 
 
-def _config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for key in sorted(set(a) | set(b)):
-        va, vb = a.get(key), b.get(key)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            out += _config_differences(va, vb, f"{prefix}{key}.")
-        elif va != vb:
-            out.append(f"{prefix}{key} ({va!r} then, {vb!r} now)")
-    return out
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise MotionFileError(path, f"not valid JSON ({err.msg})", line=err.lineno) from None
-
-
-def _write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
-
-
 def _check_folder(out: Path) -> None:
     """A sweep writes a new or empty folder, or continues one of its own (with a sweep.json)."""
     if not (out.exists() or out.is_symlink()):
@@ -173,11 +151,11 @@ def _start(out: Path, base: Config, axes: Sequence[GridAxis]) -> None:
     path = out / SWEEP_FILE
     record = {"base": base.to_dict(), "grid": [{"key": a.key, "values": a.values} for a in axes]}
     if path.exists():
-        saved = _read_json(path)
-        diff = _config_differences(saved.get("base", {}), record["base"])
+        saved = read_json(path)
+        diff = runner.config_differences(saved.get("base", {}), record["base"])
         if diff:
             raise MotionpredError(f"{out} holds a sweep with another base configuration (differs in "
-                                  f"{'; '.join(diff[:5])}); use another --out or the same options")
+                                  f"{runner.describe_differences(diff)}); use another --out or the same options")
         grid = {g["key"]: list(g["values"]) for g in saved.get("grid", [])}
         if list(grid) != [a.key for a in axes]:
             raise MotionpredError(f"{out} holds a sweep over {', '.join(grid) or 'nothing'}, not over "
@@ -187,7 +165,7 @@ def _start(out: Path, base: Config, axes: Sequence[GridAxis]) -> None:
             grid[a.key] = list(dict.fromkeys(grid.get(a.key, []) + a.values))
         record["grid"] = [{"key": k, "values": v} for k, v in grid.items()]
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(path, record)
+    write_json(path, record)
 
 
 def _scores(predictor, data: PreparedData, batch_size: int) -> dict:
@@ -203,43 +181,28 @@ def _scores(predictor, data: PreparedData, batch_size: int) -> dict:
     return out
 
 
-def _train_one(cfg: Config, run: Path, progress: bool) -> dict:
-    from motionpred.train import train
-
-    if (run / "last.pt").exists():
-        log.info("%s: resuming from its last.pt", run.name)
-        result = train(cfg, run, resume=True, progress=progress)
-    else:  # new, or killed before its first checkpoint: train starts it afresh
-        result = train(cfg, run, progress=progress)
-    record = {"epochs": result.epochs, "stopped": result.stopped, "windows_per_s": result.windows_per_s}
-    _write_json(run / TRAIN_FILE, record)
-    return record
-
-
-def _evaluate_one(cfg: Config, run: Path, values: dict[str, str], data: PreparedData, train_record: dict) -> dict:
-    from motionpred.predict import Predictor
-    from motionpred.train import choose_device
-
-    predictor = Predictor.from_checkpoint(run, device=choose_device(cfg.train.device))
-    result = {"slug": run.name, "values": {k: parse_value(v) for k, v in values.items()},
-              "overrides": [f"{k}={v}" for k, v in values.items()],
-              "parameters": sum(p.numel() for p in predictor.model.parameters()),
-              **train_record, **_scores(predictor, data, cfg.train.eval_batch_size)}
-    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    # wall-clock minutes of the run: its training and its per-epoch validation
-    result["run_minutes"] = records[-1].get("elapsed_s", 0.0) / 60 if records else 0.0
-    _write_json(run / RESULT_FILE, result)
-    return result
+def _row(record: dict) -> dict:
+    """A combination's summary row from its runner record (result.json)."""
+    cell = (record.get("config") or {}).get("cell")
+    if not isinstance(cell, dict) or "values" not in cell:
+        raise MotionpredError(f"{record.get('name', '?')}/{runner.RESULT_FILE}: not a sweep combination's result "
+                              "(written by another program or an older motionpred)")
+    row = {"slug": record["name"], "values": cell["values"], "overrides": cell["overrides"],
+           **{k: record.get(k) for k in ("parameters", "epochs", "stopped", "windows_per_s", "git")},
+           # wall-clock minutes of the run: its training and its per-epoch validation
+           "run_minutes": record.get("train_s", 0.0) / 60}
+    row.update({m: record[m] for m in METRICS.values() if m in record})
+    if record.get("failed"):
+        row["failed"] = record["failed"]
+    return row
 
 
 def _baseline(out: Path, data: PreparedData, batch_size: int) -> dict:
     path = out / BASELINE_FILE
     if path.exists():
-        return _read_json(path)
-    from motionpred.evaluate import zero_velocity_predictor
-
-    scores = _scores(zero_velocity_predictor(data), data, batch_size)
-    _write_json(path, scores)
+        return read_json(path)
+    scores = runner.baseline_scores(data, lambda p, d: _scores(p, d, batch_size))
+    write_json(path, scores)
     return scores
 
 
@@ -294,7 +257,7 @@ def write_summary(out: Path, keys: Sequence[str], rows: Sequence[dict], baseline
                  if baseline.get(m) and horizon in baseline[m]]
         text += [f"zero-velocity baseline @{horizon}: {', '.join(parts)}", ""]
     atomic_write_text(out / f"{SUMMARY_STEM}.md", "\n".join(text))
-    _write_json(out / f"{SUMMARY_STEM}.json", {"keys": list(keys), "rows": list(rows), "baseline": baseline})
+    write_json(out / f"{SUMMARY_STEM}.json", {"keys": list(keys), "rows": list(rows), "baseline": baseline})
 
 
 def load_summary(sweep_dir: str | os.PathLike) -> dict:
@@ -306,7 +269,7 @@ def load_summary(sweep_dir: str | os.PathLike) -> dict:
     if not path.is_file():
         raise MotionpredError(f"{sweep_dir}: no {path.name} (not a sweep folder, or no combination has "
                               "finished yet)")
-    summary = _read_json(path)
+    summary = read_json(path)
     if not summary.get("rows"):
         raise MotionpredError(f"{path}: no finished combination")
     return summary
@@ -342,42 +305,36 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
     out.mkdir(exist_ok=True)
     with folder_lock(out):  # one sweep at a time in a folder
         _start(out, base, axes)
-
-        result = SweepResult(out=out, keys=[a.key for a in axes], rows=[])
-        for number, (name, values, cfg) in enumerate(configs, start=1):
-            run = out / name
-            where = f"[{number}/{len(configs)}] {name}"
-            if (run / RESULT_FILE).exists():
-                log.info("%s: finished before, skipped", where)
-                result.skipped.append(name)
-                result.rows.append(_read_json(run / RESULT_FILE))
-                continue
-            if (run / TRAIN_FILE).exists():
-                train_record = _read_json(run / TRAIN_FILE)
-            else:
-                log.info("%s: training", where)
-                train_record = _train_one(cfg, run, progress)
-                result.trained.append(name)
-            row = _evaluate_one(cfg, run, values, data, train_record)
+        cells = [runner.Cell(name, out / name, cfg,
+                             {"values": {k: parse_value(v) for k, v in values.items()},
+                              "overrides": [f"{k}={v}" for k, v in values.items()]})
+                 for name, values, cfg in configs]
+        done = runner.run_cells(cells, data, lambda p, d: _scores(p, d, base.train.eval_batch_size),
+                                progress=progress)
+        result = SweepResult(out=out, keys=[a.key for a in axes], rows=[],
+                             trained=done.trained + done.resumed, skipped=done.reused)
+        for name, record in done.records.items():
+            row = _row(record)
             result.rows.append(row)
-            h = last_horizon([row])
-            log.info("%s: %d epochs (%s), validation MAE@%s %s", where, row["epochs"], row["stopped"], h,
-                     f"{row['val_mae'][h]:.4f}" if row.get("val_mae") else "-")
+            if name not in done.reused:
+                h = last_horizon([row])
+                log.info("%s: %s epochs (%s), validation MAE@%s %s", name, row["epochs"], row["stopped"], h,
+                         f"{row['val_mae'][h]:.4f}" if row.get("val_mae") else "-")
         # every finished combination in the folder, not only this call's grid: a grown grid
         # summarises everything that was trained
-        grid = _read_json(out / SWEEP_FILE)["grid"]
+        grid = read_json(out / SWEEP_FILE)["grid"]
         keys = [g["key"] for g in grid]
         seen = {r["slug"] for r in result.rows}
         for values in combinations([GridAxis(g["key"], g["values"]) for g in grid]):
-            path = out / slug(values) / RESULT_FILE
+            path = out / slug(values) / runner.RESULT_FILE
             if slug(values) not in seen and path.exists():
-                result.rows.append(_read_json(path))
+                result.rows.append(_row(read_json(path)))
         result.keys = keys
         horizon = last_horizon(result.rows)
         result.rows.sort(key=lambda r: _sort_key(r, horizon or ""))
         result.baseline = _baseline(out, data, base.train.eval_batch_size)
         write_summary(out, keys, result.rows, result.baseline)
-        if plot and result.rows:
+        if plot and any(r.get("val_mae") or r.get("test_mae") for r in result.rows):
             from motionpred import plots
 
             metric = "val_mae" if any(r.get("val_mae") for r in result.rows) else "test_mae"
@@ -386,4 +343,3 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
                                            horizon=horizon, baseline=baseline,
                                            title=f"{base.model.name} sweep: {len(result.rows)} combinations")
         return result
-

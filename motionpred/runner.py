@@ -1,0 +1,350 @@
+"""Training cells: a list of (Config, run folder) trained, resumed or reused under one rule.
+
+A *cell* is one training run: a `Config` and the folder `train.train` writes it into, plus a
+small description the caller attaches (a sweep's swept values, a benchmark's variant and seed).
+`run_cells` brings every cell to a finished ``result.json`` and returns the records. What a cell's
+result depends on is its *identity* (`cell_identity`): the training config (every key, the data
+folder's path left out), the checksum of the data folder's ``meta.json``, the device, the model's
+hyper-parameters with their defaults filled in, and the caller's description.
+
+The one resume rule, checked for every cell before any cell trains:
+- a folder whose stored identity (in ``result.json``, ``train.json`` or train's ``config.json``)
+  differs from the wanted one is an error naming the differing keys; nothing is changed;
+- a finished cell (``result.json``) is reused;
+- a cell whose training finished (``train.json``) is evaluated;
+- an unfinished cell with a ``last.pt`` is resumed (``train(..., resume=True)``), one without is
+  trained (train clears what a start killed before its first checkpoint left, and nothing else).
+
+Each step's file is written to a temporary name and renamed (`motionpred._io`), so a killed
+process leaves a cell in one of those states. Training is seeded and a resumed run continues
+from its checkpoint's RNG and data order, so a resumed cell ends with the numbers of an
+uninterrupted one. Every record carries the git commit (and whether the working tree had
+uncommitted changes) of the code that trained it, and the machine.
+
+The folder of cells is the caller's: it holds the lock that keeps a second process out.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import platform
+import subprocess
+import time
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import motionpred
+from motionpred import models
+from motionpred._io import LOCK_NAME, TEMPORARY_NAME, atomic_write_text
+from motionpred.config import Config
+from motionpred.dataset import PreparedData
+from motionpred.errors import MotionFileError, MotionpredError
+from motionpred.machine import cpu_model
+
+log = logging.getLogger(__name__)
+
+RESULT_FILE = "result.json"  # a finished cell: identity, training record and scores
+TRAIN_FILE = "train.json"  # a cell whose training finished (how it ended), not yet evaluated
+CONFIG_FILE = "config.json"  # written by train at its start
+RESULT_FORMAT = "motionpred-cell"
+RESULT_VERSION = 1
+BASELINE = "zero_velocity"  # a cell without a Config: the model that needs no training
+# what run_cells does with a cell, decided before anything trains
+REUSE, EVALUATE, RESUME, TRAIN = "reuse", "evaluate", "resume", "train"
+# differences named in an error message; the rest are counted
+SHOWN_DIFFERENCES = 5
+
+Score = Callable[["motionpred.predict.Predictor", PreparedData], dict]
+
+
+@dataclass
+class Cell:
+    """One training run of a grid."""
+
+    name: str  # for messages and records
+    folder: Path  # the run folder (train's), where result.json goes too
+    config: Config | None  # None: the zero-velocity baseline, evaluated without training
+    describe: dict = field(default_factory=dict)  # plain JSON from the caller; part of the identity
+
+
+@dataclass
+class CellsResult:
+    records: dict[str, dict]  # cell name -> its result.json record, in the order of the cells
+    trained: list[str] = field(default_factory=list)  # trained from the start by this call
+    resumed: list[str] = field(default_factory=list)  # resumed from their last.pt by this call
+    evaluated: list[str] = field(default_factory=list)  # trained before, evaluated by this call
+    reused: list[str] = field(default_factory=list)  # finished before this call
+
+
+# ----------------------------------------------------------------------------------------------
+# files, differences, provenance
+
+def read_json(path: str | os.PathLike) -> Any:
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as err:
+        raise MotionFileError(path, f"not valid JSON ({err.msg})", line=err.lineno) from None
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Sorted keys and one space of indent, through a temporary file renamed into place."""
+    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
+
+
+def plain(obj: Any) -> Any:
+    """`obj` in the form it has once written as JSON and read back (tuples become lists, ...)."""
+    return json.loads(json.dumps(obj, sort_keys=True))
+
+
+def config_differences(stored: Any, wanted: Any, prefix: str = "") -> list[str]:
+    """Every key where two nested dicts differ, as ``a.b: stored X, wanted Y``, sorted by key."""
+    if isinstance(stored, dict) and isinstance(wanted, dict):
+        out = []
+        for key in sorted(set(stored) | set(wanted)):
+            out += config_differences(stored.get(key), wanted.get(key), f"{prefix}{key}.")
+        return out
+    return [] if stored == wanted else [f"{prefix[:-1] or '(all)'}: stored {stored!r}, wanted {wanted!r}"]
+
+
+def describe_differences(differences: Sequence[str]) -> str:
+    shown = "; ".join(differences[:SHOWN_DIFFERENCES])
+    more = len(differences) - SHOWN_DIFFERENCES
+    return shown + (f"; and {more} more" if more > 0 else "")
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def git_state() -> dict:
+    """{"commit": HEAD's full hash, "dirty": whether tracked files differ from it} of the checkout
+    motionpred is imported from; both None when it is not a git checkout (an installed package)."""
+    repo = Path(motionpred.__file__).resolve().parent.parent
+    unknown = {"commit": None, "dirty": None}
+    try:
+        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=repo, capture_output=True, text=True)
+        if top.returncode != 0 or Path(top.stdout.strip()).resolve() != repo:
+            return unknown
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
+                                check=True).stdout.strip()
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+                                capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return unknown
+    return {"commit": commit, "dirty": bool(status.strip())}
+
+
+def machine_info(device: str) -> dict:
+    """The machine and the library versions, for the records and reports."""
+    import numpy as np
+    import scipy
+    import torch
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    shown = f"cuda ({torch.cuda.get_device_name(0)})" if device == "cuda" else device
+    return {"machine": {"cpu": cpu_model(), "platform": platform.platform(), "cores": cores,
+                        "torch_threads": torch.get_num_threads(), "device": shown},
+            "versions": {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
+                         "scipy": scipy.__version__, "motionpred": motionpred.__version__}}
+
+
+# ----------------------------------------------------------------------------------------------
+# one cell
+
+def cell_device(cell: Cell) -> str:
+    """The device the cell trains and is evaluated on ("cpu", "cuda"); the baseline runs on the CPU."""
+    if cell.config is None:
+        return "cpu"
+    from motionpred.train import choose_device
+
+    return choose_device(cell.config.train.device).type
+
+
+def training_config(cfg: Config) -> dict:
+    """A Config as the identity holds it: every key but the data folder's path (moving the
+    folder changes nothing; its meta.json checksum stands for its contents)."""
+    d = plain(cfg.to_dict())
+    d["data"].pop("path", None)
+    return d
+
+
+def cell_identity(cell: Cell, data_sha256: str) -> dict:
+    """What the cell's result depends on, compared with the stored one before a folder is used."""
+    identity: dict = {"cell": cell.describe, "data_sha256": data_sha256, "device": cell_device(cell)}
+    if cell.config is not None:
+        identity["train"] = training_config(cell.config)
+        # every hyper-parameter with its default filled in: a changed default is a changed cell
+        identity["model_hparams"] = asdict(models.config_class(cell.config.model.name)(**cell.config.model.params))
+    else:
+        identity["model"] = BASELINE
+    return plain(identity)
+
+
+def _refuse(path: Path, cell: Cell, differences: list[str]) -> MotionpredError:
+    return MotionpredError(f"{path}: cell {cell.name} was run with another configuration "
+                           f"({describe_differences(differences)}); nothing was changed: use another output "
+                           "folder, or the settings it was run with")
+
+
+def cell_state(cell: Cell, identity: dict) -> str:
+    """What `run_cells` will do with the cell (REUSE, EVALUATE, RESUME or TRAIN); a MotionpredError
+    if its folder holds a run of another configuration or files no run wrote."""
+    folder = cell.folder
+    if folder.exists() or folder.is_symlink():
+        if not folder.is_dir():
+            raise MotionpredError(f"{folder}: is a file; cell {cell.name} needs a folder there")
+    else:
+        return TRAIN if cell.config is not None else EVALUATE
+    for name, state in ((RESULT_FILE, REUSE), (TRAIN_FILE, EVALUATE)):
+        path = folder / name
+        if path.exists():
+            record = read_json(path)
+            stored = record.get("config") if isinstance(record, dict) else None
+            differences = config_differences(stored if isinstance(stored, dict) else {}, identity)
+            if differences:
+                raise _refuse(path, cell, differences)
+            return state
+    if cell.config is None:
+        return EVALUATE
+    path = folder / CONFIG_FILE
+    if path.exists():
+        stored = read_json(path)
+        if not isinstance(stored, dict) or not isinstance(stored.get("data"), dict):
+            raise MotionFileError(path, "not a training configuration")
+        stored = dict(stored, data={k: v for k, v in stored["data"].items() if k != "path"})
+        differences = config_differences({"train": stored}, {"train": identity["train"]})
+        if differences:
+            raise _refuse(path, cell, differences)
+        return RESUME if (folder / "last.pt").exists() else TRAIN
+    entries = sorted(e.name for e in folder.iterdir() if e.name != LOCK_NAME and not TEMPORARY_NAME.match(e.name))
+    if entries:
+        raise MotionpredError(f"{folder}: holds files no run wrote ({', '.join(entries[:3])}"
+                              f"{', ...' if len(entries) > 3 else ''}); cell {cell.name} needs that folder: "
+                              "move them away or use another output folder")
+    return TRAIN
+
+
+def read_history(run: Path) -> list[dict]:
+    """Per epoch: epoch, train_loss, val_loss, val_mae, seconds, elapsed_s (from metrics.jsonl)."""
+    path = run / "metrics.jsonl"
+    if not path.exists():
+        return []
+    keys = ("epoch", "train_loss", "val_loss", "val_mae", "seconds", "elapsed_s")
+    return [{k: r.get(k) for k in keys} for r in map(json.loads, path.read_text(encoding="utf-8").splitlines())]
+
+
+def _train(cell: Cell, identity: dict, resume: bool, progress: bool) -> dict:
+    from motionpred.train import train
+
+    git = git_state()  # the code that trains it, read before it starts
+    cpu_start, start = time.process_time(), time.perf_counter()
+    result = train(cell.config, cell.folder, resume=resume, progress=progress)
+    record = {"config": identity, "epochs": result.epochs, "stopped": result.stopped,
+              "windows_per_s": result.windows_per_s, "best_val_mae": result.best_mae, "git": git,
+              "resumed": resume, "machine": machine_info(identity["device"]),
+              # this call's time; a resumed cell's earlier part is in its history's elapsed_s
+              "train_call_s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu_start}
+    write_json(cell.folder / TRAIN_FILE, record)
+    return record
+
+
+def _evaluate(cell: Cell, identity: dict, train_record: dict | None, data: PreparedData, score: Score) -> dict:
+    from motionpred.evaluate import zero_velocity_predictor
+    from motionpred.predict import Predictor
+
+    start, cpu_start = time.perf_counter(), time.process_time()
+    history = read_history(cell.folder) if cell.config is not None else []
+    if train_record is None:  # the baseline: nothing trained
+        train_record = {"epochs": 0, "stopped": "-", "windows_per_s": None, "best_val_mae": None, "git": git_state(),
+                        "resumed": False, "machine": machine_info(identity["device"]), "cpu_s": 0.0}
+    record = {"format": RESULT_FORMAT, "version": RESULT_VERSION, "name": cell.name, "config": identity,
+              **{k: train_record.get(k) for k in ("epochs", "stopped", "windows_per_s", "best_val_mae", "git",
+                                                  "resumed", "machine")},
+              "history": history, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+              # wall seconds of training over every call that trained it (train accumulates them)
+              "train_s": (history[-1].get("elapsed_s") or 0.0) if history else 0.0}
+    best = cell.folder / "best.pt"
+    if cell.config is not None and not best.exists():
+        record["failed"] = f"no checkpoint: training stopped ({record['stopped']}) before a finite epoch"
+        record["parameters"] = None
+    else:
+        predictor = (Predictor.from_checkpoint(best, device=identity["device"]) if cell.config is not None
+                     else zero_velocity_predictor(data))
+        record["parameters"] = sum(p.numel() for p in predictor.model.parameters())
+        record.update(score(predictor, data))
+    record["eval_s"] = time.perf_counter() - start
+    record["wall_s"] = record["train_s"] + record["eval_s"]
+    record["cpu_s"] = (train_record.get("cpu_s") or 0.0) + time.process_time() - cpu_start
+    cell.folder.mkdir(parents=True, exist_ok=True)
+    write_json(cell.folder / RESULT_FILE, record)
+    return record
+
+
+def baseline_scores(data: PreparedData, score: Score) -> dict:
+    """`score` of the zero-velocity predictor (the bar a model must clear) on `data`."""
+    from motionpred.evaluate import zero_velocity_predictor
+
+    return score(zero_velocity_predictor(data), data)
+
+
+# ----------------------------------------------------------------------------------------------
+# the cells
+
+def run_cells(cells: Sequence[Cell], data: PreparedData, score: Score, progress: bool = False,
+              cells_bar: bool = False) -> CellsResult:
+    """Bring every cell to a finished result.json under the module's rule; returns the records.
+
+    Every cell trains on `data` (its config's data path is replaced by `data.root`) and is scored
+    by `score(predictor, data)` -> plain JSON dict, merged into its record. Every folder is
+    checked before any cell trains. progress: train's per-epoch bars; cells_bar: one bar over
+    the cells."""
+    names = [c.name for c in cells]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise MotionpredError(f"cells named twice: {', '.join(repeated)}")
+    data_sha = file_sha256(Path(data.root) / "meta.json")
+    cells = [_on_data(c, data) for c in cells]
+    plan = []
+    for cell in cells:
+        identity = cell_identity(cell, data_sha)
+        plan.append((cell, identity, cell_state(cell, identity)))
+
+    from tqdm.auto import tqdm
+
+    result = CellsResult(records={})
+    bar = tqdm(plan, desc="cells", unit="cell", disable=not cells_bar)
+    for number, (cell, identity, state) in enumerate(bar, start=1):
+        bar.set_postfix_str(cell.name)
+        where = f"[{number}/{len(plan)}] {cell.name}"
+        if state == REUSE:
+            log.info("%s: finished before, reused", where)
+            result.records[cell.name] = read_json(cell.folder / RESULT_FILE)
+            result.reused.append(cell.name)
+            continue
+        train_record = None
+        if state in (TRAIN, RESUME):
+            log.info("%s: %s", where, "resuming from its last.pt" if state == RESUME else "training")
+            train_record = _train(cell, identity, state == RESUME, progress)
+            (result.resumed if state == RESUME else result.trained).append(cell.name)
+        elif cell.config is not None:
+            train_record = read_json(cell.folder / TRAIN_FILE)
+            result.evaluated.append(cell.name)
+        else:
+            result.evaluated.append(cell.name)
+        result.records[cell.name] = _evaluate(cell, identity, train_record, data, score)
+    bar.close()
+    return result
+
+
+def _on_data(cell: Cell, data: PreparedData) -> Cell:
+    if cell.config is None:
+        return cell
+    cfg = Config.from_dict(cell.config.to_dict())  # validated; the caller's Config is not changed
+    cfg.data.path = str(data.root)
+    return Cell(cell.name, Path(cell.folder), cfg, cell.describe)
