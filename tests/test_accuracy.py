@@ -1,29 +1,35 @@
-"""The accuracy harness (benchmarks/accuracy.py, motionpred.experiments): statistics against scipy,
-claim verdicts on hand-made numbers, and a tiny grid end to end (resumable, deterministic)."""
+"""The accuracy harness (benchmarks/accuracy.py, claims.py, claim_grid.py): statistics against scipy,
+claim verdicts on hand-made numbers, the report rendered byte for byte from a results JSON, and a
+tiny grid end to end (resumable, deterministic)."""
 
 from __future__ import annotations
 
 import importlib.util
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from motionpred import experiment_report as er
 from motionpred.errors import MotionpredError
-from motionpred.experiments import load_grid
 
 ROOT = Path(__file__).resolve().parent.parent
-QUICK_GRID = ROOT / "benchmarks" / "grids" / "quick.json"
-CPU_GRID = ROOT / "benchmarks" / "grids" / "cpu90.json"
+BENCHMARKS = ROOT / "benchmarks"
+sys.path.insert(0, str(BENCHMARKS))  # the benchmark's modules import each other as scripts do
+
+import claims as er  # noqa: E402
+from claim_grid import load_grid  # noqa: E402
+
+QUICK_GRID = BENCHMARKS / "grids" / "quick.json"
+CPU_GRID = BENCHMARKS / "grids" / "cpu90.json"
 HORIZONS = ("6", "12", "18", "24")
 
 
 def load_script():
-    spec = importlib.util.spec_from_file_location("accuracy", ROOT / "benchmarks" / "accuracy.py")
+    spec = importlib.util.spec_from_file_location("accuracy", BENCHMARKS / "accuracy.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -198,6 +204,87 @@ def test_missing_prepared_folder_is_a_user_error(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------------------------
+# the report, from a results JSON alone
+
+def synthetic_results() -> dict:
+    """A results JSON in the exact schema `claims.render` reads (claims.check_results), with
+    made-up numbers: a baseline, two models with two losses and three seeds, a Noam pair, a
+    failed cell."""
+    cells = [dict(cell("zero_velocity", "-", 0, 26.0, optim="-", model="zero_velocity", val_losses=()),
+                  name="zero_velocity", epochs=0, history=[], best_val_mae=None)]
+    cells[0]["config"]["cell"]["seed"] = None
+    for variant, base in (("att", 21.0), ("s2s", 24.0)):
+        for loss, factor in (("mse", 1.0), ("outlier", 0.97), ("deviation", 1.1)):
+            cells += [cell(variant, loss, s, base * factor + 0.3 * s) for s in range(3)]
+    cells += [cell("att", "mse", s, 21.5 + 0.2 * s, "noam", val_losses=(1.0, 0.7, 0.95)) for s in range(3)]
+    failed = cell("s2s", "outlier", 3, 0.0)
+    for key in ("mae", "per_action", "plausibility"):
+        del failed[key]
+    cells.append(dict(failed, failed="no checkpoint: training stopped (nan) before a finite epoch"))
+    for i, c in enumerate(cells):
+        c.setdefault("stopped", "epochs")
+        c.update(git={"commit": f"{i % 2:x}" * 40, "dirty": i == 3}, cpu_s=0.5 + 0.25 * i, wall_s=1.0 + i,
+                 windows=12, geodesic={h: 0.1 for h in HORIZONS}, mpjpe={h: 1.0 for h in HORIZONS})
+        c["config"]["cell"].update(params={"hidden": 16}, batch_size=32, epochs=3)
+        if "plausibility" in c:
+            c["plausibility"]["ground_truth"] = {"velocity": 0.02, "acceleration": 0.02, "jump": 0.005}
+    meta = {"command": "python benchmarks/accuracy.py --data D --out O", "date": "2026-01-02 03:04 UTC",
+            "machine": {"cpu": "a CPU", "platform": "Linux", "cores": 2, "torch_threads": 2, "device": "cpu"},
+            "versions": {"python": "3.11", "torch": "2", "numpy": "1", "scipy": "1", "motionpred": "0.1"},
+            "data": "/data/cmu60", "data_name": "cmu60", "data_sha256": "ab" * 32, "test_windows": 12, "fps": 25.0,
+            "grid_file": "grids/test.json", "grid_sha256": "cd" * 32, "grid_description": "a synthetic grid",
+            "smoke": False, "cells": len(cells), "only": None,
+            "losses": [{"name": "mse", "spec": "mse"}, {"name": "outlier", "spec": "mse+outlier:vel=0.1"},
+                       {"name": "deviation", "spec": "mse+deviation:vel=0.1"}],
+            "budget": {"base_epochs": 3, "scale": 1.0, "epochs": 3, "train_stride": 8, "train_windows": 100,
+                       "threads": 0},
+            "grid_wall_s": 600.0, "invocation_wall_s": 610.0, "trained_now": 5, "evaluated_now": 1}
+    checks = {"determinism": {"cell": cells[1]["name"], "folder": "O/determinism/x", "max_abs_diff": 0.0,
+                              "tolerance": 1e-6, "passed": True, "compared": 8},
+              "zero_velocity": {"command": "python -m motionpred evaluate ...", "cli_mae": cells[0]["mae"],
+                                "max_abs_diff": 0.0, "passed": True, "tolerance": 1e-9}}
+    return {"format": er.RESULTS_FORMAT, "version": er.RESULTS_VERSION, "meta": meta, "claims_config": CLAIMS,
+            "variants": [{"name": v} for v in ("zero_velocity", "att", "s2s")], "cells": cells, "checks": checks,
+            "ground_truth_plausibility": {"velocity": 0.02, "acceleration": 0.02, "jump": 0.005}}
+
+
+def test_report_renders_byte_for_byte_from_the_results(tmp_path, capsys):
+    results = synthetic_results()
+    first = er.render(results)
+    assert er.render(results) == first
+    # from the file, written in another key order and indent than the harness writes it
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(results, indent=3), encoding="utf-8")
+    assert er.render(json.loads(path.read_text(encoding="utf-8"))) == first
+    assert er.render(json.loads(json.dumps(results, sort_keys=True))) == first
+    # and through the script, to a file and to standard output
+    script = load_script()
+    assert script.main(["--render", str(path), "--out", str(tmp_path / "report.md")]) == 0
+    assert (tmp_path / "report.md").read_bytes() == first.encode("utf-8")
+    capsys.readouterr()
+    assert script.main(["--render", str(path)]) == 0
+    assert capsys.readouterr().out == first
+    # the numbers are the cells': the claims, the failed cell, the commits that trained them
+    for text in ("## The paper's claims, checked", "## Test MAE (mean ± std over seeds)", "**Failed cells**",
+                 "s2s__outlier__adam__s3", "trained at git 000000000000 (", "1 with uncommitted changes",
+                 "mse = `mse`, outlier = `mse+outlier:vel=0.1`", "determinism: passed"):
+        assert text in first, text
+    assert "INCONCLUSIVE" in first or "HOLDS" in first
+
+
+def test_render_names_a_missing_key(tmp_path, capsys):
+    results = synthetic_results()
+    del results["cells"][2]["git"]
+    with pytest.raises(ValueError, match=r"cells\[2\]: missing key\(s\) git"):
+        er.render(results)
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(results))
+    assert load_script().main(["--render", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "cells[2]" in err and "Traceback" not in err
+
+
+# ----------------------------------------------------------------------------------------------
 # the tiny grid end to end
 
 @pytest.fixture(scope="module")
@@ -210,15 +297,22 @@ def quick_run(tiny_prepared, tmp_path_factory):
     return script, argv, out, published
 
 
+def by_name(results: dict) -> dict:
+    return {c["name"]: c for c in results["cells"]}
+
+
 def test_quick_grid_writes_results_and_report(quick_run):
     _, _, out, published = quick_run
     results = json.loads((out / "results.json").read_text())
-    assert {"meta", "cells", "aggregate", "checks", "variants"} <= set(results)
+    assert {"meta", "cells", "checks", "variants", "claims_config"} <= set(results)
     grid = load_grid(QUICK_GRID)
-    assert set(results["cells"]) == {c.name for c in grid.cells}
-    cell = results["cells"]["st_attention__outlier__adam__s1"]
+    assert [c["name"] for c in results["cells"]] == [c.name for c in grid.cells]  # the grid's order
+    cells = by_name(results)
+    cell = cells["st_attention__outlier__adam__s1"]
     assert {"config", "mae", "per_action", "plausibility", "geodesic", "wall_s", "epochs", "history"} <= set(cell)
     assert cell["history"][0]["val_loss"] is not None
+    # the code that trained it
+    assert re.fullmatch(r"[0-9a-f]{40}", cell["git"]["commit"]) and isinstance(cell["git"]["dirty"], bool)
     assert (out / "runs" / "st_attention__outlier__adam__s1" / "best.pt").exists()
     meta = results["meta"]
     assert {"command", "date", "machine", "versions", "budget", "grid_wall_s"} <= set(meta)
@@ -226,15 +320,32 @@ def test_quick_grid_writes_results_and_report(quick_run):
     assert results["checks"]["determinism"]["max_abs_diff"] <= 1e-6
     assert results["checks"]["zero_velocity"]["passed"]
     # the zero-velocity row is the CLI's number
-    assert results["cells"]["zero_velocity"]["mae"] == pytest.approx(results["checks"]["zero_velocity"]["cli_mae"])
+    assert cells["zero_velocity"]["mae"] == pytest.approx(results["checks"]["zero_velocity"]["cli_mae"])
     report = (out / "report.md").read_text()
     for section in ("## The paper's claims, checked", "## Test MAE (mean ± std over seeds)", "per action",
                     "## Kinematic plausibility", "## Paired comparison", "## Checks", "determinism: passed",
                     "zero-velocity: passed", "## Grid and time per cell", "Smoke grid"):
         assert section in report
-    assert [c["number"] for c in results["aggregate"]["claims"]] == [1, 2, 3, 4]
-    assert all(c["verdict"] in (er.HOLDS, er.DOES_NOT_HOLD, er.INCONCLUSIVE) for c in results["aggregate"]["claims"])
+    verdicts = er.aggregate(results["cells"], results["claims_config"])["claims"]
+    assert [c["number"] for c in verdicts] == [1, 2, 3, 4]
+    assert all(c["verdict"] in (er.HOLDS, er.DOES_NOT_HOLD, er.INCONCLUSIVE) for c in verdicts)
+    # published: the same report, and the results JSON beside it, which renders it again
     assert published.read_text() == report
+    assert published.with_suffix(".json").read_text() == (out / "results.json").read_text()
+    assert er.render(json.loads(published.with_suffix(".json").read_text())) == report
+
+
+def test_publish_replaces_only_its_own_files(quick_run, tmp_path, capsys):
+    script, argv, out, _ = quick_run
+    mine = tmp_path / "notes.md"
+    mine.write_text("my notes\n")
+    i = argv.index("--publish")
+    assert script.main(argv[:i] + ["--publish", str(mine)]) == 2
+    assert "not an accuracy report" in capsys.readouterr().err and mine.read_text() == "my notes\n"
+    (tmp_path / "r.md").write_text(script.REPORT_TITLE + "an earlier report\n")
+    (tmp_path / "r.json").write_text("[1, 2]")
+    assert script.main(argv[:i] + ["--publish", str(tmp_path / "r.md")]) == 2
+    assert (tmp_path / "r.json").read_text() == "[1, 2]"
 
 
 def test_second_invocation_trains_nothing(quick_run):
@@ -242,26 +353,34 @@ def test_second_invocation_trains_nothing(quick_run):
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("*/*/result.json")}
     assert script.main(argv) == 0
     results = json.loads((out / "results.json").read_text())
-    assert results["meta"]["trained_now"] == 0
+    assert results["meta"]["trained_now"] == 0 and results["meta"]["evaluated_now"] == 0
     assert {p: p.stat().st_mtime_ns for p in out.glob("*/*/result.json")} == stamps
 
 
 def test_changed_budget_in_the_same_folder_is_an_error(quick_run, capsys):
     script, argv, out, _ = quick_run
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("**/*") if p.is_file()}
     assert script.main(argv + ["--scale", "2"]) == 2
     err = capsys.readouterr().err
-    assert "another configuration" in err and "epochs" in err and "Traceback" not in err
+    assert "another configuration" in err and "train.train.epochs: stored 1, wanted 2" in err
+    assert "Traceback" not in err
+    assert {p: p.stat().st_mtime_ns for p in out.glob("**/*") if p.is_file()} == stamps  # nothing changed
 
 
-def test_interrupted_cell_is_run_again_with_the_same_numbers(quick_run):
+def test_interrupted_cells_resume_with_the_same_numbers(quick_run):
     script, argv, out, _ = quick_run
-    name = "mlp__deviation__adam__s1"
-    before = json.loads((out / "runs" / name / "result.json").read_text())
-    (out / "runs" / name / "result.json").unlink()  # as if killed after training, before the result
+    evaluated, resumed = "mlp__deviation__adam__s1", "seq2seq__mse__adam__s0"
+    before = {n: json.loads((out / "runs" / n / "result.json").read_text()) for n in (evaluated, resumed)}
+    (out / "runs" / evaluated / "result.json").unlink()  # killed after training, before its result
+    (out / "runs" / resumed / "result.json").unlink()  # killed before train.json: resumed from last.pt
+    (out / "runs" / resumed / "train.json").unlink()
     assert script.main(argv) == 0
     results = json.loads((out / "results.json").read_text())
-    assert results["meta"]["trained_now"] == 1
-    assert results["cells"][name]["mae"] == before["mae"]
+    assert results["meta"]["trained_now"] == 1 and results["meta"]["evaluated_now"] == 1
+    cells = by_name(results)
+    for name in (evaluated, resumed):
+        assert cells[name]["mae"] == before[name]["mae"] and cells[name]["per_action"] == before[name]["per_action"]
+    assert cells[resumed]["resumed"] and cells[resumed]["epochs"] == before[resumed]["epochs"]
 
 
 def test_only_reports_the_selected_cells(quick_run):
@@ -271,7 +390,7 @@ def test_only_reports_the_selected_cells(quick_run):
     # the determinism check is on a selected cell: trained again now, or kept from an earlier
     # invocation when the cheapest cell (chosen by measured time) was already a selected one
     assert results["meta"]["trained_now"] <= 1
-    assert results["checks"]["determinism"]["cell"] in results["cells"]
+    assert results["checks"]["determinism"]["cell"] in by_name(results)
     assert results["checks"]["determinism"]["passed"]
-    assert set(results["cells"]) == {"zero_velocity", "st_attention__mse__adam__s0", "st_attention__mse__adam__s1",
+    assert set(by_name(results)) == {"zero_velocity", "st_attention__mse__adam__s0", "st_attention__mse__adam__s1",
                                      "st_attention__mse__noam__s0", "st_attention__mse__noam__s1"}

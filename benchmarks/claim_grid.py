@@ -1,6 +1,6 @@
-"""Experiment grids: model variants x losses x seeds, trained and evaluated on one prepared folder.
+"""The accuracy benchmark's grid: model variants x losses x seeds on one prepared folder.
 
-A grid is a JSON file (see ``benchmarks/grids/cpu90.json``)::
+A grid is a JSON file (see ``grids/cpu90.json``)::
 
     {"description": "...",
      "budget": {"epochs": 5, "train_stride": 8},          # per run; --scale multiplies epochs;
@@ -18,12 +18,12 @@ A grid is a JSON file (see ``benchmarks/grids/cpu90.json``)::
                 "optimizer": {"variant": "st_attention", "loss": "mse", "steady": "adam", "other": "noam"}},
      "determinism_cell": null}                              # or a cell name; null = the cheapest
 
-Every cell trains with `motionpred.train.train` into ``OUT/runs/<variant>__<loss>__<optim>__s<seed>/``
-and evaluates its ``best.pt`` on the test split; ``result.json`` in that folder, written last and
-atomically, marks the cell done. A done cell whose stored configuration equals the requested one
-is skipped; one that differs is an error; a folder without ``result.json`` (an interrupted run)
-is trained again from scratch, so every number comes from one uninterrupted run. Budgets are
-epochs, not minutes, so that a cell gives the same numbers whenever and however often it runs.
+Every cell is a `motionpred.runner` cell trained into ``OUT/runs/<variant>__<loss>__<optim>__s<seed>/``
+and scored with its ``best.pt`` on the test split; the runner's rule decides what is reused,
+resumed or trained, and refuses a folder run with another configuration. Budgets are epochs, not
+minutes, so that a cell gives the same numbers whenever and however often it runs. After the
+cells, one is trained again from scratch (``OUT/determinism/``) to show that its seed reproduces
+its numbers, and the zero-velocity row is checked against ``motionpred evaluate``.
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ import json
 import logging
 import math
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -44,32 +43,25 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
-import torch
-from tqdm.auto import tqdm
-
+import claims
 import motionpred
-from motionpred import experiment_report, losses, models
-from motionpred._io import atomic_write_text, folder_lock
+from motionpred import losses, models, runner
+from motionpred._io import folder_lock
 from motionpred.config import Config, OptimConfig
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.evaluate import evaluate, zero_velocity_predictor
-from motionpred.machine import cpu_model
-from motionpred.predict import Predictor
-from motionpred.train import OPTIMIZERS, choose_device, clear_run, train
+from motionpred.evaluate import evaluate
+from motionpred.train import OPTIMIZERS, choose_device
 
 log = logging.getLogger(__name__)
 
-RESULT_FORMAT = "motionpred-experiment-cell"
-RESULT_VERSION = 1
-RESULTS_FORMAT = "motionpred-experiment-grid"
-BASELINE = "zero_velocity"  # the model that needs no training: one cell, no loss, no seed
+BASELINE = runner.BASELINE  # the model that needs no training: one cell, no loss, no seed
 DETERMINISM_TOLERANCE = 1e-6  # MAE (radians) of a re-run with the same seed must agree to this
 ZERO_VELOCITY_TOLERANCE = 1e-9  # the CLI and the harness run the same code on the same windows
 DEFAULT_BATCH_SIZE = 128
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 CELL_SEPARATOR = "__"
+TRAINING_FIELDS = ("epochs", "train_stride", "batch_size", "patience", "threads")  # of a Cell
 
 GRID_KEYS = {"description", "smoke", "budget", "seeds", "losses", "variants", "extra_cells", "claims",
              "determinism_cell"}
@@ -114,7 +106,12 @@ class Cell:
         return CELL_SEPARATOR.join([self.variant, self.loss, self.optim["name"], f"s{self.seed}"])
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "optim": dict(self.optim)}
+        """The cell's description; the baseline's training fields are None, so that a changed
+        budget (--scale) does not make it another cell."""
+        d = {**asdict(self), "optim": dict(self.optim)}
+        if not self.trained:
+            d.update({k: None for k in TRAINING_FIELDS})
+        return d
 
 
 @dataclass
@@ -365,10 +362,6 @@ def expand(grid: Grid, scale: float = 1.0) -> list[Cell]:
 # ----------------------------------------------------------------------------------------------
 # one cell
 
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def train_config(cell: Cell, data_dir: Path, device: str, train_windows: int) -> Config:
     """The motionpred training Config of a cell."""
     cfg = Config()
@@ -394,93 +387,18 @@ def train_config(cell: Cell, data_dir: Path, device: str, train_windows: int) ->
     return cfg
 
 
-def cell_config(cell: Cell, data_sha256: str, device: str, train_windows: int, data_dir: Path) -> dict:
-    """What a cell's result depends on: compared on resume. The data folder's path is left out
-    (moving it changes nothing); its meta.json checksum is in. The code is not (a commit that
-    changes no default should not retrain the grid); each result records the commit it ran at."""
-    config: dict = {"cell": cell.to_dict(), "data_sha256": data_sha256, "device": device,
-                    # every hyper-parameter with its default filled in: a changed default is a changed cell
-                    "model_hparams": asdict(models.config_class(cell.model)(**cell.params))}
-    if cell.trained:
-        train_cfg = train_config(cell, data_dir, device, train_windows).to_dict()
-        train_cfg["data"].pop("path")
-        config["train"] = train_cfg
-    return json.loads(json.dumps(config, sort_keys=True))  # the form it has once read back
+def runner_cell(cell: Cell, folder: Path, data_dir: Path, device: str, train_windows: int) -> runner.Cell:
+    """The cell as the runner trains it; its description (variant, loss, seed, ...) is part of its identity."""
+    cfg = train_config(cell, data_dir, device, train_windows) if cell.trained else None
+    return runner.Cell(cell.name, folder, cfg, cell.to_dict())
 
 
-def _differences(stored: Any, wanted: Any, prefix: str = "") -> list[str]:
-    if isinstance(stored, dict) and isinstance(wanted, dict):
-        out = []
-        for key in sorted(set(stored) | set(wanted)):
-            out += _differences(stored.get(key), wanted.get(key), f"{prefix}{key}.")
-        return out
-    return [] if stored == wanted else [f"{prefix[:-1]}: stored {stored!r}, requested {wanted!r}"]
-
-
-def read_history(run: Path) -> list[dict]:
-    """Per epoch: epoch, train_loss, val_loss, val_mae (from metrics.jsonl)."""
-    history = []
-    path = run / "metrics.jsonl"
-    if path.exists():
-        for line in path.read_text(encoding="utf-8").splitlines():
-            r = json.loads(line)
-            history.append({k: r.get(k) for k in ("epoch", "train_loss", "val_loss", "val_mae", "seconds")})
-    return history
-
-
-def run_cell(cell: Cell, config: dict, data: PreparedData, folder: Path, device: str) -> dict:
-    """Train (unless the baseline) and evaluate one cell in `folder`; write folder/result.json."""
-    clear_run(folder, also=("result.json",))  # an interrupted or outdated cell: start it again
-    folder.mkdir(parents=True)
-    start = time.perf_counter()
-    # CPU seconds of this process (all threads) too: on a shared machine the wall time says more
-    # about the neighbours than about the cell
-    cpu_start = time.process_time()
-    stopped, epochs, history, best_val = "-", 0, [], None
-    if cell.trained:
-        cfg = Config.from_dict(config["train"])
-        cfg.data.path = str(data.root)
-        result = train(cfg, folder, progress=False)
-        stopped, epochs = result.stopped, result.epochs
-        best_val = result.best_mae
-        history = read_history(folder)
-    train_s = time.perf_counter() - start
-    record: dict = {"format": RESULT_FORMAT, "version": RESULT_VERSION, "name": cell.name, "config": config,
-                    "epochs": epochs, "stopped": stopped, "history": history, "best_val_mae": best_val,
-                    "created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "git": _git_commit()}
-    if cell.trained and not (folder / "best.pt").exists():
-        record.update(mae=None, failed=f"no checkpoint: training stopped ({stopped}) before a finite epoch")
-    else:
-        predictor = (Predictor.from_checkpoint(folder / "best.pt", device=device) if cell.trained
-                     else zero_velocity_predictor(data))
-        report = evaluate(predictor, data, "test")
-        record.update({key: report[key] for key in ("windows", "mae", "geodesic", "mpjpe", "plausibility")})
-        record["per_action"] = {a: {k: r[k] for k in ("windows", "mae", "geodesic", "mpjpe", "plausibility")}
-                                for a, r in report["per_action"].items()}
-    record["train_s"] = train_s
-    record["wall_s"] = time.perf_counter() - start
-    record["eval_s"] = record["wall_s"] - train_s
-    record["cpu_s"] = time.process_time() - cpu_start
-    atomic_write_text(folder / "result.json", json.dumps(record, indent=1, sort_keys=True) + "\n")
-    return record
-
-
-def stored_result(folder: Path, config: dict) -> dict | None:
-    """The cell's result if it is done with this configuration; None if not done; raises if it was
-    done with another configuration."""
-    path = folder / "result.json"
-    if not path.exists():
-        return None
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as err:
-        raise MotionFileError(path, f"not valid JSON ({err}); delete the folder to run the cell again") from None
-    if record.get("config") != config:
-        diff = _differences(record.get("config") or {}, config)
-        shown = "; ".join(diff[:4]) + (f"; and {len(diff) - 4} more" if len(diff) > 4 else "")
-        raise MotionpredError(f"{path}: this cell was run with another configuration ({shown}); use another "
-                              f"--out, or delete {folder} to run it again")
-    return record
+def score(predictor, data: PreparedData) -> dict:
+    """The test split's report: overall and per action (MAE, geodesic, MPJPE, plausibility)."""
+    report = evaluate(predictor, data, "test")
+    keys = ("windows", "mae", "geodesic", "mpjpe", "plausibility")
+    return {**{k: report[k] for k in keys},
+            "per_action": {a: {k: r[k] for k in keys} for a, r in report["per_action"].items()}}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -522,30 +440,6 @@ def zero_velocity_check(data_dir: Path, baseline: dict) -> dict:
 # ----------------------------------------------------------------------------------------------
 # the whole grid
 
-def _git_commit() -> str:
-    repo = Path(motionpred.__file__).resolve().parent.parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=repo, capture_output=True,
-                                text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "motionpred"], cwd=repo).returncode != 0
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return commit + (" with uncommitted changes in motionpred/" if dirty else "")
-
-
-def machine_info(device: str) -> dict:
-    import scipy
-
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    dev = device
-    if device == "cuda":
-        dev = f"cuda ({torch.cuda.get_device_name(0)})"
-    return {"machine": {"cpu": cpu_model(), "platform": platform.platform(), "cores": cores,
-                        "torch_threads": torch.get_num_threads(), "device": dev},
-            "versions": {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
-                         "scipy": scipy.__version__, "motionpred": motionpred.__version__, "git": _git_commit()}}
-
-
 def select(cells: Sequence[Cell], only: str | None) -> list[Cell]:
     """The cells whose name contains `only`, and always the baseline (the reference row and check)."""
     if not only:
@@ -557,15 +451,14 @@ def select(cells: Sequence[Cell], only: str | None) -> list[Cell]:
 
 
 def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, device: str = "auto",
-             only: str | None = None, progress: bool = True, command: str = "", publish: str | None = None,
-             scale: float = 1.0) -> dict:
-    """Run (or resume) every selected cell, then the checks; write OUT/results.json and OUT/report.md."""
+             only: str | None = None, progress: bool = True, command: str = "", scale: float = 1.0) -> dict:
+    """Run (or resume) every selected cell, then the checks; returns the results JSON (see
+    `claims.check_results`). Writes nothing but the cells' folders: `write_results` writes the rest."""
     started = time.perf_counter()
     data_dir = Path(data_dir).resolve()
     out = Path(out)
     data = PreparedData(data_dir)
     device = choose_device(device).type
-    data_sha = file_sha256(data_dir / "meta.json")
     train_windows = len(WindowDataset(data, "train", stride=grid.train_stride))
     cells = select(grid.cells, only)
     if not any(not c.trained for c in cells):
@@ -573,74 +466,52 @@ def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, de
 
     out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):  # one grid run at a time in a folder
-        records: dict[str, dict] = {}
-        trained_now = 0
-        bar = tqdm(cells, desc="cells", unit="cell", disable=not progress)
-        for cell in bar:
-            bar.set_postfix_str(cell.name)
-            config = cell_config(cell, data_sha, device, train_windows, data_dir)
-            folder = out / "runs" / cell.name
-            record = stored_result(folder, config)
-            if record is None:
-                log.info("running %s", cell.name)
-                record = run_cell(cell, config, data, folder, device)
-                trained_now += 1
-            records[cell.name] = record
-        bar.close()
+        done = runner.run_cells([runner_cell(c, out / "runs" / c.name, data_dir, device, train_windows) for c in cells],
+                                data, score, cells_bar=progress)
+        records = done.records
+        trained_now = len(done.trained) + len(done.resumed)
+        evaluated_now = len(done.evaluated)
 
         checks: dict = {}
         determinism_s = 0.0
         trained = [c for c in cells if c.trained and records[c.name].get("mae") is not None]
         if trained:
-            done = [c.name for c in trained if (out / "determinism" / c.name / "result.json").exists()]
+            done_before = [c.name for c in trained
+                           if (out / "determinism" / c.name / runner.RESULT_FILE).exists()]
             if grid.determinism_cell in records:
                 name = grid.determinism_cell
-            elif done:
-                name = done[0]  # checked before: keep that check rather than train another cell
+            elif done_before:
+                name = done_before[0]  # checked before: keep that check rather than train another cell
             else:
-                name = min(trained, key=lambda c: (records[c.name]["train_s"], c.name)).name
+                name = min(trained, key=lambda c: (records[c.name]["wall_s"], c.name)).name
             cell = next(c for c in cells if c.name == name)
-            config = cell_config(cell, data_sha, device, train_windows, data_dir)
-            folder = out / "determinism" / name
-            again = stored_result(folder, config)
-            if again is None:
-                log.info("determinism: training %s again", name)
-                again = run_cell(cell, config, data, folder, device)
+            again_run = runner.run_cells([runner_cell(cell, out / "determinism" / name, data_dir, device,
+                                                      train_windows)], data, score)
+            if again_run.trained or again_run.resumed:
+                log.info("determinism: trained %s again", name)
                 trained_now += 1
-            checks["determinism"] = determinism_check(records[name], again, folder)
+            again = again_run.records[name]
+            checks["determinism"] = determinism_check(records[name], again, out / "determinism" / name)
             determinism_s = again["wall_s"]
         baseline = next(records[c.name] for c in cells if not c.trained)
         checks["zero_velocity"] = zero_velocity_check(data_dir, baseline)
 
-        aggregate = experiment_report.aggregate(list(records.values()), grid.claims)
-        info = machine_info(device)
         meta = {
             "command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            **info, "data": str(data_dir), "data_name": data_dir.name, "data_sha256": data_sha,
+            **runner.machine_info(device), "data": str(data_dir), "data_name": data_dir.name,
+            "data_sha256": runner.file_sha256(data_dir / "meta.json"),
             "test_windows": baseline["windows"], "fps": data.fps,
             "grid_file": str(grid.path), "grid_sha256": grid.sha256, "grid_description": grid.description,
-            "smoke": grid.smoke, "cells": len(cells), "only": only, "losses": grid.losses,
+            "smoke": grid.smoke, "cells": len(cells), "only": only,
+            "losses": [{"name": name, "spec": spec} for name, spec in grid.losses.items()],
             "budget": {"base_epochs": grid.epochs, "scale": scale, "epochs": scaled_epochs(grid.epochs, scale),
                        "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads},
             "grid_wall_s": sum(r["wall_s"] for r in records.values()) + determinism_s,
-            "trained_now": trained_now,
+            "trained_now": trained_now, "evaluated_now": evaluated_now,
         }
-        results = {"format": RESULTS_FORMAT, "version": RESULT_VERSION, "meta": meta, "claims_config": grid.claims,
-                   "variants": grid.variants, "cells": records, "checks": checks, "aggregate": aggregate,
+        results = {"format": claims.RESULTS_FORMAT, "version": claims.RESULTS_VERSION, "meta": meta,
+                   "claims_config": grid.claims, "variants": grid.variants,
+                   "cells": [records[c.name] for c in cells], "checks": checks,
                    "ground_truth_plausibility": baseline["plausibility"]["ground_truth"]}
         meta["invocation_wall_s"] = time.perf_counter() - started
-        report = experiment_report.render_report(results)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "results.json", json.dumps(results, indent=1, sort_keys=True, default=_json_default) + "\n")
-        atomic_write_text(out / "report.md", report)
-        if publish:
-            atomic_write_text(publish, report)
-        return results
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+        return runner.plain(results)

@@ -1,8 +1,10 @@
-"""Statistics, claim verdicts and the Markdown report of an experiment grid.
+"""The paper's claims on an accuracy grid: statistics, verdicts and the Markdown report.
 
-Pure functions: no training, no files, no printing. They take the cell results written by
-`motionpred.experiments` (one dict per cell; see `experiments.run_cell`) and return plain dicts
-and strings, so every number in the report can be checked against a direct computation.
+Used by `benchmarks/accuracy.py` (the grid itself: `claim_grid`). Pure functions: no training,
+no files, no printing. `render(results)` turns a results JSON (as `claim_grid.run_grid` writes
+it; the schema is `check_results`'s) into the report, deterministically: the same results give
+the same bytes, whether the dict is fresh or read back from the file, so a published report can
+be re-rendered from the results.json beside it.
 
 Conventions:
 - MAE is fairmotion's Euler-angle MAE (radians, cumulative over frames), keyed by horizon as a
@@ -19,6 +21,7 @@ Conventions:
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Iterable, Sequence
 
@@ -488,14 +491,65 @@ def _label(g: dict) -> list[str]:
     return [g["variant"], g["loss"], g["optim"]]
 
 
-def render_report(results: dict) -> str:
-    """The Markdown report of `results` (as written to results.json)."""
-    meta, agg = results["meta"], results["aggregate"]
+# ----------------------------------------------------------------------------------------------
+# the results JSON
+
+RESULTS_FORMAT = "motionpred-accuracy-grid"
+RESULTS_VERSION = 2
+RESULTS_KEYS = ("format", "version", "meta", "claims_config", "variants", "cells", "checks",
+                "ground_truth_plausibility")
+META_KEYS = ("command", "date", "machine", "versions", "data", "data_name", "data_sha256", "test_windows", "fps",
+             "grid_file", "grid_sha256", "grid_description", "smoke", "cells", "only", "losses", "budget",
+             "grid_wall_s", "invocation_wall_s", "trained_now", "evaluated_now")
+CELL_KEYS = ("name", "config", "git", "epochs", "stopped", "history", "best_val_mae", "wall_s", "cpu_s")
+SCORE_KEYS = ("windows", "mae", "geodesic", "mpjpe", "plausibility", "per_action")
+DESCRIBE_KEYS = ("variant", "model", "params", "loss", "loss_spec", "optim", "seed", "epochs", "batch_size")
+
+
+def check_results(results: dict) -> None:
+    """ValueError naming the first missing key of a results JSON (`render`'s input):
+
+    {"format", "version", "meta": {META_KEYS}, "claims_config": the grid's claims,
+     "variants": [...], "ground_truth_plausibility": {...}, "checks": {"determinism"?, "zero_velocity"?},
+     "cells": [one runner record per cell, in the grid's order: CELL_KEYS, config.cell: DESCRIBE_KEYS,
+               git: {"commit", "dirty"}, and SCORE_KEYS unless the cell "failed"]}"""
+    def need(obj, keys, where):
+        if not isinstance(obj, dict):
+            raise ValueError(f"results {where}: expected an object, got {type(obj).__name__}")
+        missing = [k for k in keys if k not in obj]
+        if missing:
+            raise ValueError(f"results {where}: missing key(s) {', '.join(missing)}")
+
+    need(results, RESULTS_KEYS, "root")
+    if (results["format"], results["version"]) != (RESULTS_FORMAT, RESULTS_VERSION):
+        raise ValueError(f"results: format {results['format']!r} version {results['version']!r}, expected "
+                         f"{RESULTS_FORMAT!r} version {RESULTS_VERSION}")
+    need(results["meta"], META_KEYS, "meta")
+    if not isinstance(results["cells"], list):
+        raise ValueError("results cells: expected a list of cell records in the grid's order")
+    for i, cell in enumerate(results["cells"]):
+        need(cell, CELL_KEYS, f"cells[{i}]")
+        need(cell["config"], ("cell",), f"cells[{i}].config")
+        need(cell["config"]["cell"], DESCRIBE_KEYS, f"cells[{i}].config.cell")
+        need(cell["git"], ("commit", "dirty"), f"cells[{i}].git")
+        if not cell.get("failed"):
+            need(cell, SCORE_KEYS, f"cells[{i}]")
+
+
+def render(results: dict) -> str:
+    """The Markdown report of a results JSON; deterministic (see the module's docstring).
+
+    Everything is computed from `results` alone: the claims and tables from its cells, the
+    header from its meta. Its dicts are put in sorted key order first, as they are in the file."""
+    check_results(results)
+    results = json.loads(json.dumps(results, sort_keys=True))
+    meta = results["meta"]
+    agg = aggregate(results["cells"], results["claims_config"])
     horizons = agg["horizons"]
     out = [f"# Accuracy of models and kinematic losses on {meta['data_name']}", ""]
     if meta.get("smoke"):
         out += ["> **Smoke grid**: a tiny budget to check the harness. These numbers are not results.", ""]
-    out += _header(meta, results)
+    out += _header(meta, results, agg)
     if agg["failed"]:
         out += [f"**Failed cells** (no finite validation loss; left out of every table): "
                 f"{', '.join(agg['failed'])}", ""]
@@ -511,7 +565,20 @@ def render_report(results: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def _header(meta: dict, results: dict) -> list[str]:
+def _git_text(cells: Sequence[dict]) -> str:
+    """The commits that trained the cells, and how many had uncommitted changes."""
+    commits: dict[str, list[dict]] = {}
+    for cell in cells:
+        commits.setdefault(cell["git"]["commit"] or "unknown", []).append(cell)
+    parts = []
+    for commit, members in commits.items():
+        dirty = sum(1 for c in members if c["git"]["dirty"])
+        parts.append(f"{commit[:12]} ({_count(len(members), 'cell')}"
+                     + (f", {dirty} with uncommitted changes" if dirty else "") + ")")
+    return ", ".join(parts)
+
+
+def _header(meta: dict, results: dict, agg: dict) -> list[str]:
     v = meta["versions"]
     m = meta["machine"]
     b = meta["budget"]
@@ -520,19 +587,20 @@ def _header(meta: dict, results: dict) -> list[str]:
         f"- date: {meta['date']}",
         f"- machine: {m['cpu']}, {m['cores']} cores, torch threads {m['torch_threads']}, device {m['device']}",
         f"- versions: python {v['python']}, torch {v['torch']}, numpy {v['numpy']}, scipy {v['scipy']}, "
-        f"motionpred {v['motionpred']} (git {v['git']})",
+        f"motionpred {v['motionpred']}; trained at git {_git_text(results['cells'])}",
         f"- data: `{meta['data']}` ({meta['data_name']}), test split {meta['test_windows']} windows; "
         f"MAE is fairmotion's Euler-angle MAE in radians, cumulative over frames "
-        f"{', '.join(results['aggregate']['horizons'])} at {meta['fps']:g} fps",
+        f"{', '.join(agg['horizons'])} at {meta['fps']:g} fps",
         f"- grid: `{meta['grid_file']}` (sha256 {meta['grid_sha256'][:12]}), {meta['cells']} cells: "
         f"{meta['grid_description']}",
         f"- budget: {b['epochs']} epoch(s) per run ({b['base_epochs']} in the grid × scale {b['scale']:g}), "
         f"training windows every {b['train_stride']} frames ({b['train_windows']} windows per epoch); "
-        f"best.pt (best validation MAE@{results['aggregate']['horizons'][-1]}) is evaluated on the test split",
-        "- losses: " + ", ".join(f"{name} = `{spec}`" for name, spec in meta["losses"].items())
+        f"best.pt (best validation MAE@{agg['horizons'][-1]}) is evaluated on the test split",
+        "- losses: " + ", ".join(f"{loss['name']} = `{loss['spec']}`" for loss in meta["losses"])
         + " (weights as in `motionpred train --loss`; the paper's factor f is the weight f², see the README)",
         f"- wall time: {meta['grid_wall_s'] / 60:.1f} min of training and evaluation over all cells "
-        f"(this invocation: {meta['invocation_wall_s'] / 60:.1f} min, {meta['trained_now']} cell(s) run now)",
+        f"(this invocation: {meta['invocation_wall_s'] / 60:.1f} min, {meta['trained_now']} cell(s) trained or "
+        f"resumed now, {meta['evaluated_now']} evaluated now)",
         "",
     ]
 
@@ -633,7 +701,7 @@ def _checks_section(results: dict) -> list[str]:
 def _timing_section(results: dict) -> list[str]:
     variants = {v["name"]: v for v in results["variants"]}
     by_run: dict[tuple[str, str], list[dict]] = {}
-    for cell in results["cells"].values():
+    for cell in results["cells"]:
         c = cell["config"]["cell"]
         by_run.setdefault((c["variant"], c["optim"]["name"]), []).append(cell)
     rows = []
@@ -646,10 +714,11 @@ def _timing_section(results: dict) -> list[str]:
                      f"{np.mean([m['wall_s'] for m in members]):.1f}", _cpu([m.get("cpu_s") for m in members]),
                      f"{sum(m['wall_s'] for m in members):.0f}"])
     rows.sort(key=lambda r: list(variants).index(r[0]) if r[0] in variants else len(variants))
-    cell_rows = [[name, c["epochs"], c.get("stopped", "–"), f"{c['wall_s']:.1f}", _cpu([c.get("cpu_s")])]
-                 for name, c in results["cells"].items()]
+    cell_rows = [[c["name"], c["epochs"], c.get("stopped", "–"), f"{c['wall_s']:.1f}", _cpu([c.get("cpu_s")])]
+                 for c in results["cells"]]
     return ["## Grid and time per cell", "",
-            "Wall seconds include the test evaluation; CPU seconds are this process's, summed over its threads.", "",
+            "Wall seconds are training (over every call that trained the cell) and the test evaluation; CPU "
+            "seconds, summed over threads, are the process's that finished the training and evaluated it.", "",
             markdown_table(["variant", "model", "params", "batch", "optimizer", "epochs", "cells", "mean wall s per cell",
                       "mean CPU s per cell", "total wall s"], rows),
             "", "<details><summary>every cell</summary>", "",
