@@ -222,6 +222,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         if not args.out:
             raise MotionpredError("train needs --out RUN (or --resume RUN)")
         result = train(_train_config(args), args.out, progress=not args.quiet)
+    from motionpred.distributed import world_from_env
+
+    if not world_from_env().main:  # under torchrun rank 0 reports for the whole run
+        return 1 if result.stopped == "nan" else 0
     best = result.best_mae
     print(f"run: {result.run}   epochs: {result.epochs}   stopped: {result.stopped}   "
           f"last epoch: {result.windows_per_s:.0f} windows/s")
