@@ -102,3 +102,39 @@ def test_cli_sweep_and_plot(tiny_prepared, tmp_path, capsys):
     assert "no summary.json" in err and "Traceback" not in err
     assert cli.main(args[:-3] + ["--grid", "model.num_blocks=3", "--out", str(tmp_path / "x")]) == 2
     assert "given twice" in capsys.readouterr().err
+
+
+def test_an_interrupted_sweep_ends_with_the_numbers_of_an_uninterrupted_one(tiny_prepared, tmp_path, monkeypatch):
+    from motionpred import train as train_module
+
+    def cfg() -> Config:
+        c = base_config(tiny_prepared)
+        c.train.epochs, c.train.threads, c.train.patience = 2, 1, 1000
+        return c
+
+    axes = [sweep.parse_grid("model.num_blocks=1,2")]
+    whole = sweep.run_sweep(cfg(), axes, tmp_path / "whole", plot=False)
+    saves = []
+    original = train_module.save_checkpoint
+
+    def save(state, path):  # killed after the first epoch of the second combination
+        original(state, path)
+        saves.append(Path(path).name)
+        if saves.count("last.pt") == 3:
+            raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(train_module, "save_checkpoint", save)
+        with pytest.raises(KeyboardInterrupt):
+            sweep.run_sweep(cfg(), axes, tmp_path / "cut", plot=False)
+    assert (tmp_path / "cut" / "num_blocks-1" / "result.json").exists()
+    assert not (tmp_path / "cut" / "num_blocks-2" / "result.json").exists()
+    resumed = sweep.run_sweep(cfg(), axes, tmp_path / "cut", plot=False)
+    assert resumed.trained == ["num_blocks-2"] and resumed.skipped == ["num_blocks-1"]
+
+    def scores(rows):
+        return {r["slug"]: (r["val_mae"], r["test_mae"], r["epochs"], r["parameters"]) for r in rows}
+
+    assert scores(resumed.rows) == scores(whole.rows)
+    record = json.loads((tmp_path / "cut" / "num_blocks-2" / "result.json").read_text())
+    assert record["resumed"] and record["git"].keys() == {"commit", "dirty"}
