@@ -54,7 +54,8 @@ class Predictor:
         """(B, S, J, 3) radians -> (B, T, D) de-normalised predicted features (float32)."""
         x = self.encode(src_aa)
         kwargs = {}
-        if getattr(self.model, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
+        core = self.model.module if isinstance(self.model, torch.nn.parallel.DistributedDataParallel) else self.model
+        if getattr(core, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
             kwargs = {"tgt": self.encode(tgt_aa), "teacher_forcing_ratio": teacher_forcing_ratio}
         weights = next(self.model.parameters(), None)
         if weights is not None and weights.dtype != x.dtype:  # a model cast by `inference_copy`

@@ -18,6 +18,7 @@ A run folder is always resumable or clearly restartable, whenever the process is
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -32,7 +33,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from motionpred import models, representations
+from motionpred import distributed, models, representations
 from motionpred.augment import Augmenter
 from motionpred._io import (LOCK_NAME, TEMPORARY_NAME, atomic_path, atomic_write_text, folder_lock,
                            make_parent_folder, remove_stale_temporaries)
@@ -51,6 +52,9 @@ NORMALIZER_FRAMES = 200_000
 # What a run writes before its first checkpoint: a folder holding only these (and no last.pt) is
 # an interrupted start, which a new run into it may clear.
 RUN_START_FILES = ("config.json", "metrics.jsonl", "tb")
+# A distributed run seeds rank r's dropout stream with seed + r * this (a prime: the streams of
+# neighbouring seeds and ranks do not coincide).
+RANK_SEED_STRIDE = 1_000_003
 TENSORBOARD_FILE = re.compile(r"^events\.out\.tfevents\.")
 
 
@@ -258,7 +262,10 @@ def _resumable(run: Path) -> Iterator[None]:
 
 def check_resumable(run: str | Path) -> None:
     """MotionpredError unless `run` can be resumed now (a run folder with a last.pt that no other
-    process is writing), before its checkpoint is read for the configuration."""
+    process is writing), before its checkpoint is read for the configuration. Rank 0 checks for a
+    distributed run (the other ranks never take the lock)."""
+    if not distributed.world_from_env().main:
+        return
     with _resumable(Path(run)):
         pass
 
@@ -269,6 +276,9 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
     The run folder is locked for the whole call (see the module's docstring)."""
     run = Path(run)
     cfg.validate()  # built by load_config it is valid already; a Config made in Python may not be
+    world = distributed.world_from_env()
+    if not world.main:  # rank 0 holds the lock and writes; the others only read (distributed.py)
+        return _train(cfg, run, resume, progress=False, world=world)
     if resume:
         with _resumable(run):
             return _train(cfg, run, resume, progress)
@@ -285,8 +295,11 @@ def train(cfg: Config, run: str | Path, resume: bool = False, progress: bool = T
         raise
 
 
-def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
-    remove_stale_temporaries(run)
+def _train(cfg: Config, run: Path, resume: bool, progress: bool,
+           world: distributed.World | None = None) -> TrainResult:
+    world = world or distributed.world_from_env()
+    if world.main:
+        remove_stale_temporaries(run)
     ckpt = None
     if resume:
         ckpt = load_checkpoint(run / "last.pt")
@@ -296,14 +309,17 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
         cfg = saved
         aborted: list[Path] = []
     else:
-        aborted = _interrupted_start(run)  # again, now that we hold the lock
+        aborted = _interrupted_start(run) if world.main else []  # again, now that we hold the lock
     if not cfg.data.path:
         raise MotionpredError("no prepared data: pass --data DIR (a folder made by `motionpred prepare`)")
     data = PreparedData(cfg.data.path)
     t = cfg.train
     if t.threads:
         torch.set_num_threads(t.threads)
-    device = choose_device(t.device)
+    if t.batch_size % world.size:
+        raise MotionpredError(f"train.batch_size: the global batch ({t.batch_size}) must divide into the "
+                              f"{world.size} processes' equal shares")
+    device = distributed.start(world, choose_device(t.device))
     torch.manual_seed(t.seed)
     np_rng = np.random.default_rng(t.seed)
 
@@ -359,20 +375,28 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
         _set_rng_state(ckpt["rng"])
         log.info("resuming %s at epoch %d", run, state["epoch"] + 1)
 
-    if ckpt is not None:
-        if "history" not in state:  # a checkpoint from before they carried it
-            state["history"] = _trim_metrics(run / "metrics.jsonl", state["epoch"])
-        _write_metrics(run / "metrics.jsonl", state["history"])
-        if state["best"] is not None and state["best"]["epoch"] == state["epoch"]:
-            # killed between saving last.pt and its copy best.pt: they are the same state
-            with atomic_path(run / "best.pt") as tmp:
-                shutil.copyfile(run / "last.pt", tmp)
-    elif aborted:
-        log.warning("%s: the previous run here stopped before its first checkpoint; starting afresh", run)
-        _clear(aborted)
-    atomic_write_text(run / "config.json", json.dumps(cfg.to_dict(), indent=1, sort_keys=True) + "\n")
-    events = _Events(run / "tb", t.tensorboard)
+    if ckpt is not None and "history" not in state:  # a checkpoint from before they carried it
+        state["history"] = _trim_metrics(run / "metrics.jsonl", state["epoch"])
+    if world.main:
+        if ckpt is not None:
+            _write_metrics(run / "metrics.jsonl", state["history"])
+            if state["best"] is not None and state["best"]["epoch"] == state["epoch"]:
+                # killed between saving last.pt and its copy best.pt: they are the same state
+                with atomic_path(run / "best.pt") as tmp:
+                    shutil.copyfile(run / "last.pt", tmp)
+        elif aborted:
+            log.warning("%s: the previous run here stopped before its first checkpoint; starting afresh", run)
+            _clear(aborted)
+        atomic_write_text(run / "config.json", json.dumps(cfg.to_dict(), indent=1, sort_keys=True) + "\n")
+    events = _Events(run / "tb", t.tensorboard and world.main)
+    if world.distributed:
+        # each rank its own dropout stream (the weights are rank 0's: DDP broadcasts them)
+        torch.manual_seed((t.seed + world.rank * RANK_SEED_STRIDE) % 2 ** 64)
+    trainer = distributed.wrap(model, world, device)  # DDP around the model in a distributed world
+    train_predictor = predictor if trainer is model else dataclasses.replace(predictor, model=trainer)
     num_batches = math.ceil(len(train_set) / t.batch_size)
+    if world.distributed and 0 < len(train_set) % t.batch_size < world.size:
+        num_batches -= 1  # a last global batch too small to give every rank a window is left out
     total_steps = max(1, t.epochs * num_batches)
     budget_s = None if t.max_minutes is None else t.max_minutes * 60.0
     log.info("%s: %d parameters, %d training windows (%d batches), %d validation windows, loss %s, on %s",
@@ -398,6 +422,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
     stopped = "epochs"
     throughput = 0.0
     start_time = time.perf_counter() - state["elapsed_s"]
+    clock = state["elapsed_s"]  # seconds into the run by rank 0's clock (distributed: as of the last step)
     try:
         while state["epoch"] < t.epochs:
             epoch = state["epoch"] + 1
@@ -411,32 +436,42 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
                        disable=not progress, leave=False)
             out_of_time = False
             for b in bar:
-                src, tgt = train_set.batch(order[b * t.batch_size:(b + 1) * t.batch_size])
+                if not world.distributed:
+                    clock = time.perf_counter() - start_time
+                chosen = order[b * t.batch_size:(b + 1) * t.batch_size]  # the global batch
+                mine = distributed.local_share(chosen, world)  # this rank's windows of it
+                src, tgt = train_set.batch(mine)
                 src = src.to(device).reshape(src.shape[0], src.shape[1], num_joints, 3)
                 tgt = tgt.to(device).reshape(tgt.shape[0], tgt.shape[1], num_joints, 3)
                 src, tgt = augmenter(src, tgt, augment_rng)
-                if optimizer is not None and cfg.optim.schedule == "cosine":
-                    share = state["step"] / total_steps
-                    if budget_s:
-                        share = max(share, (time.perf_counter() - start_time) / budget_s)
-                    for group in optimizer.param_groups:
-                        group["lr"] = cosine_lr(cfg.optim.lr, cfg.optim.min_lr, share)
                 ratio = 0.0
                 if getattr(model, "teacher_forcing", False) and t.teacher_forcing_until > 0:
                     share = state["step"] / total_steps
                     if budget_s:
-                        share = max(share, (time.perf_counter() - start_time) / budget_s)
+                        share = max(share, clock / budget_s)
                     ratio = max(0.0, 1.0 - share / t.teacher_forcing_until)
-                pred = predictor.forward_features(src, tgt, ratio, autocast_bf16=t.bf16)  # (B, T, D)
+                pred = train_predictor.forward_features(src, tgt, ratio, autocast_bf16=t.bf16)  # (B, T, D)
                 loss, parts = loss_fn(pred, representations.encode(tgt, rep), representations.encode(src, rep))
-                if not torch.isfinite(loss):
+                # rank 0's clock and any rank's non-finite loss, on every rank (one collective)
+                clock, bad = distributed.sync_step(time.perf_counter() - start_time, not bool(torch.isfinite(loss)),
+                                                   world, device)
+                if bad:
                     stopped = "nan"
                     log.error("epoch %d batch %d: the loss is %s; stopping and keeping the last good "
-                              "checkpoint", epoch, b, loss.item())
+                              "checkpoint", epoch, b, loss.item() if world.main else "not finite on a rank")
                     break
                 if optimizer is not None:
+                    if cfg.optim.schedule == "cosine":
+                        share = state["step"] / total_steps
+                        if budget_s:
+                            share = max(share, clock / budget_s)
+                        for group in optimizer.param_groups:
+                            group["lr"] = cosine_lr(cfg.optim.lr, cfg.optim.min_lr, share)
                     optimizer.zero_grad(set_to_none=True)
-                    loss.backward()
+                    if world.distributed:  # DDP averages over ranks: weight by this rank's share of the batch
+                        (loss * (len(mine) * world.size / len(chosen))).backward()
+                    else:
+                        loss.backward()
                     if cfg.optim.grad_clip > 0:
                         torch.nn.utils.clip_grad_norm_(trainable, cfg.optim.grad_clip)  # before the step
                     optimizer.step()
@@ -448,19 +483,30 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
                 count += src.shape[0]
                 seen += src.shape[0]
                 bar.set_postfix(loss=f"{float(loss.detach()):.4g}")
-                if budget_s is not None and time.perf_counter() - start_time >= budget_s:
+                if budget_s is not None and clock >= budget_s:
                     out_of_time = True
                     break
             bar.close()
             if stopped == "nan":
                 break
-            sums = {k: float(v) for k, v in sums.items()}
+            names = sorted(sums)
+            totals = distributed.sum_over_ranks([float(sums[k]) for k in names] + [count, seen], world, device)
+            sums, count, seen = dict(zip(names, totals[:-2])), int(totals[-2]), int(totals[-1])
             train_s = time.perf_counter() - epoch_start
-            throughput = seen / max(train_s, 1e-9)
+            throughput = seen / max(train_s, 1e-9)  # all ranks' windows
             record = {"epoch": epoch, "step": state["step"], "lr": optimizer.param_groups[0]["lr"] if optimizer else 0.0,
                       "train_loss": sum(sums.values()) / max(count, 1),
                       "train_parts": {k: v / max(count, 1) for k, v in sums.items()},
                       "seconds": train_s, "windows_per_s": throughput, "windows": seen}
+            if world.distributed:
+                record["processes"] = world.size
+            if not world.main:  # rank 0 validates, decides and writes; the others follow its decision
+                state["epoch"] = epoch
+                stop, = distributed.from_main([0.0], world, device)
+                if out_of_time or stop:
+                    stopped = "time" if out_of_time else "early_stopping"
+                    break
+                continue
             if len(val_set):
                 record["val_loss"] = _validation_loss(predictor, loss_fn, val_set, rep, num_joints,
                                                       t.eval_batch_size, t.bf16)
@@ -487,18 +533,21 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool) -> TrainResult:
             log.info("epoch %d: train %.4g, val %s, %s@%s %s, %.0f windows/s", epoch, record["train_loss"],
                      f"{record['val_loss']:.4g}" if "val_loss" in record else "-", val_key, score_key,
                      f"{record[val_key][score_key]:.4f}" if val_key in record else "-", throughput)
+            patience_spent = state["bad_epochs"] >= t.patience
+            distributed.from_main([1.0 if patience_spent else 0.0], world, device)
             if out_of_time:
                 stopped = "time"
                 break
-            if state["bad_epochs"] >= t.patience:
+            if patience_spent:
                 stopped = "early_stopping"
                 break
     finally:
         events.close()
+        distributed.stop(world)
     best = state["best"]
     # doing nothing (repeating the last observed frame) on the same windows: the bar a model must clear
     baseline = validate(zero_velocity_predictor(data, rep), val_set, data, t.eval_batch_size) \
-        if len(val_set) else None
+        if len(val_set) and world.main else None
     return TrainResult(run=run, epochs=state["epoch"], best_mae=best["val_mae"] if best else None,
                        stopped=stopped, windows_per_s=throughput, baseline_mae=baseline,
                        metric="MPJPE" if positions else "MAE", score_key=score_key)
