@@ -205,7 +205,15 @@ def cell_state(cell: Cell, identity: dict) -> str:
         path = folder / name
         if path.exists():
             record = read_json(path)
-            stored = record.get("config") if isinstance(record, dict) else None
+            if not isinstance(record, dict):
+                raise MotionFileError(path, "expected an object")
+            if name == RESULT_FILE and (record.get("format"), record.get("version")) != (RESULT_FORMAT,
+                                                                                         RESULT_VERSION):
+                raise MotionFileError(path, f"not a result of this runner (format {record.get('format')!r}, "
+                                            f"version {record.get('version')!r}; expected {RESULT_FORMAT!r}, "
+                                            f"version {RESULT_VERSION}): written by another program or an older "
+                                            "motionpred; nothing was changed: use another output folder")
+            stored = record.get("config")
             differences = config_differences(stored if isinstance(stored, dict) else {}, identity)
             if differences:
                 raise _refuse(path, cell, differences)

@@ -164,3 +164,15 @@ def test_config_differences_name_every_key():
         "b.c: stored 2, wanted 3", "gone: stored 0, wanted None", "new: stored None, wanted {'x': 1}"]
     assert runner.config_differences(wanted, json.loads(json.dumps(wanted))) == []
     assert runner.describe_differences([f"k{i}" for i in range(7)]).endswith("k4; and 2 more")
+
+
+def test_a_result_of_another_format_is_refused(tiny_prepared, tmp_path):
+    data = PreparedData(tiny_prepared)
+    (tmp_path / "z").mkdir()
+    (tmp_path / "z" / runner.RESULT_FILE).write_text(json.dumps({"format": "motionpred-experiment-cell",
+                                                                 "version": 1, "config": {}}))
+    with pytest.raises(MotionpredError, match=r"result\.json: not a result of this runner .*experiment-cell"):
+        runner.run_cells([runner.Cell("z", tmp_path / "z", None)], data, test_score)
+    (tmp_path / "z" / runner.RESULT_FILE).write_text("{not json")
+    with pytest.raises(MotionpredError, match=r"result\.json:1: not valid JSON"):
+        runner.run_cells([runner.Cell("z", tmp_path / "z", None)], data, test_score)
