@@ -44,7 +44,6 @@ QUICK_GRID = GRIDS / "quick.json"
 EXIT_USER_ERROR = 2
 RESULTS_FILE = "results.json"
 REPORT_FILE = "report.md"
-REPORT_TITLE = "# Accuracy of models and kinematic losses on "  # how every report begins
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -143,7 +142,7 @@ def check_published(path: Path) -> None:
 
 def _is_report(path: Path) -> bool:
     try:
-        return path.read_text(encoding="utf-8").startswith(REPORT_TITLE)
+        return path.read_text(encoding="utf-8").startswith(claims.REPORT_TITLE)
     except (OSError, UnicodeDecodeError):
         return False
 

@@ -494,6 +494,7 @@ def _label(g: dict) -> list[str]:
 # ----------------------------------------------------------------------------------------------
 # the results JSON
 
+REPORT_TITLE = "# Accuracy of models and kinematic losses on "  # how every report begins
 RESULTS_FORMAT = "motionpred-accuracy-grid"
 RESULTS_VERSION = 2
 RESULTS_KEYS = ("format", "version", "meta", "claims_config", "variants", "cells", "checks",
@@ -546,7 +547,7 @@ def render(results: dict) -> str:
     meta = results["meta"]
     agg = aggregate(results["cells"], results["claims_config"])
     horizons = agg["horizons"]
-    out = [f"# Accuracy of models and kinematic losses on {meta['data_name']}", ""]
+    out = [f"{REPORT_TITLE}{meta['data_name']}", ""]
     if meta.get("smoke"):
         out += ["> **Smoke grid**: a tiny budget to check the harness. These numbers are not results.", ""]
     out += _header(meta, results, agg)

@@ -18,8 +18,9 @@ The one resume rule, checked for every cell before any cell trains:
 Each step's file is written to a temporary name and renamed (`motionpred._io`), so a killed
 process leaves a cell in one of those states. Training is seeded and a resumed run continues
 from its checkpoint's RNG and data order, so a resumed cell ends with the numbers of an
-uninterrupted one. Every record carries the git commit (and whether the working tree had
-uncommitted changes) of the code that trained it, and the machine.
+uninterrupted one. Every record carries the git commit (and whether tracked files had
+uncommitted changes) of the code that trained it, read when its training call started (for a
+resumed cell, the resuming call's; ``resumed`` says so), and the machine.
 
 The folder of cells is the caller's: it holds the lock that keeps a second process out.
 """
@@ -316,6 +317,10 @@ def run_cells(cells: Sequence[Cell], data: PreparedData, score: Score, progress:
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise MotionpredError(f"cells named twice: {', '.join(repeated)}")
+    folders = [Path(c.folder).resolve() for c in cells]
+    shared = sorted({str(f) for f in folders if folders.count(f) > 1})
+    if shared:
+        raise MotionpredError(f"cells sharing a folder: {', '.join(shared)}")
     data_sha = file_sha256(Path(data.root) / "meta.json")
     cells = [_on_data(c, data) for c in cells]
     plan = []
@@ -352,7 +357,7 @@ def run_cells(cells: Sequence[Cell], data: PreparedData, score: Score, progress:
 
 def _on_data(cell: Cell, data: PreparedData) -> Cell:
     if cell.config is None:
-        return cell
+        return Cell(cell.name, Path(cell.folder), None, cell.describe)
     cfg = Config.from_dict(cell.config.to_dict())  # validated; the caller's Config is not changed
     cfg.data.path = str(data.root)
     return Cell(cell.name, Path(cell.folder), cfg, cell.describe)

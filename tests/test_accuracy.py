@@ -342,7 +342,7 @@ def test_publish_replaces_only_its_own_files(quick_run, tmp_path, capsys):
     i = argv.index("--publish")
     assert script.main(argv[:i] + ["--publish", str(mine)]) == 2
     assert "not an accuracy report" in capsys.readouterr().err and mine.read_text() == "my notes\n"
-    (tmp_path / "r.md").write_text(script.REPORT_TITLE + "an earlier report\n")
+    (tmp_path / "r.md").write_text(er.REPORT_TITLE + "an earlier report\n")
     (tmp_path / "r.json").write_text("[1, 2]")
     assert script.main(argv[:i] + ["--publish", str(tmp_path / "r.md")]) == 2
     assert (tmp_path / "r.json").read_text() == "[1, 2]"

@@ -155,6 +155,9 @@ def test_a_folder_with_other_files_is_refused(tiny_prepared, tmp_path):
     with pytest.raises(MotionpredError, match="cells named twice: c"):
         runner.run_cells([runner.Cell("c", tmp_path / "c1", None), runner.Cell("c", tmp_path / "c2", None)],
                          data, test_score)
+    with pytest.raises(MotionpredError, match="cells sharing a folder: .*c1"):
+        runner.run_cells([runner.Cell("c", tmp_path / "c1", None), runner.Cell("d", tmp_path / "c1", None)],
+                         data, test_score)
 
 
 def test_config_differences_name_every_key():
