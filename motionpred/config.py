@@ -77,6 +77,7 @@ class TrainConfig:
     threads: int = 0  # torch intra-op threads (0: torch's default)
     tensorboard: bool = True  # write TensorBoard events when tensorboard is installed
     eval_batch_size: int = 256
+    workers: int = 0  # DataLoader processes gathering batches (0: in the training process; on a GPU, 4 or so)
 
 
 @dataclass
@@ -145,6 +146,7 @@ class Config:
             check.fail("optim.schedule", "constant with noam (noam has its own schedule)", o.schedule)
         check.integer("train.epochs", t.epochs, at_least=1)
         check.integer("train.batch_size", t.batch_size, at_least=1)
+        check.integer("train.workers", t.workers, at_least=0)
         if t.max_minutes is not None:
             check.number("train.max_minutes", t.max_minutes, above=0)
         check.integer("train.seed", t.seed, at_least=0, at_most=MAX_SEED)

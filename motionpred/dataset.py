@@ -1086,3 +1086,32 @@ class WindowDataset(torch.utils.data.Dataset):
     def actions(self) -> list[str]:
         """The action of each window, in order."""
         return [self.data.clips[c]["action"] for c, _ in self.index]
+
+    def __getstate__(self) -> dict:
+        # to a DataLoader worker started by spawn: the folder, not a copy of its arrays
+        return {"root": str(self.data.root), "split": self.split, "source": self.source, "index": self.index}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["root"], state["split"], source=state["source"], windows=state["index"])
+
+
+class EpochBatches(torch.utils.data.Dataset):
+    """The batches of one epoch, for a DataLoader with ``batch_size=None`` (its workers gather the
+    next batches from the memory map while the model trains on this one).
+
+    Item b is this process's share of the global batch ``order[b * batch_size:(b + 1) * batch_size]``
+    of `windows` (every `size`-th window from `rank`: distributed.local_share), as
+    ``(src (B, S, D), tgt (B, T, D), n)`` with n the global batch's window count."""
+
+    def __init__(self, windows: WindowDataset, order: np.ndarray, batch_size: int, num_batches: int,
+                 rank: int = 0, size: int = 1):
+        self.windows, self.order, self.batch_size = windows, order, batch_size
+        self.num_batches, self.rank, self.size = num_batches, rank, size
+
+    def __len__(self) -> int:
+        return self.num_batches
+
+    def __getitem__(self, b: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+        chosen = self.order[b * self.batch_size:(b + 1) * self.batch_size]
+        src, tgt = self.windows.batch(chosen[self.rank::self.size])
+        return src, tgt, len(chosen)

@@ -9,7 +9,7 @@ Started by torchrun, which sets RANK, LOCAL_RANK, WORLD_SIZE and the rendezvous 
 `train` then runs DistributedDataParallel (NCCL on CUDA, one device per process; gloo on CPU):
 
 - ``train.batch_size`` is the global batch; each of the W processes takes ``batch_size / W``
-  windows of it (it must divide). Every process draws the same epoch order from (seed, epoch) and
+  windows of it (it must divide; dataset.EpochBatches: every W-th window from its rank). Every process draws the same epoch order from (seed, epoch) and
   takes its share of each global batch, so the windows seen, the steps and the learning rate do
   not depend on W: W processes compute what one computes at the same global batch (to float
   tolerance; a short last batch is weighted by its share, so the mean is over the global batch).
@@ -77,11 +77,6 @@ def start(world: World, device: torch.device) -> torch.device:
 def stop(world: World) -> None:
     if world.distributed and dist.is_initialized():
         dist.destroy_process_group()
-
-
-def local_share(indices, world: World):
-    """This rank's windows of one global batch (any sequence): every size-th from its rank."""
-    return indices[world.rank::world.size]
 
 
 def from_main(values: list[float], world: World, device: torch.device) -> list[float]:

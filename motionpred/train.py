@@ -39,7 +39,7 @@ from motionpred._io import (LOCK_NAME, TEMPORARY_NAME, atomic_path, atomic_write
                            make_parent_folder, remove_stale_temporaries)
 from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import OPTIMIZERS, Config, check_device
-from motionpred.dataset import PreparedData, WindowDataset
+from motionpred.dataset import EpochBatches, PreparedData, WindowDataset
 from motionpred.errors import MotionpredError
 from motionpred.evaluate import default_horizons, validation_mae, validation_mpjpe, zero_velocity_predictor
 from motionpred.losses import MotionLoss, loss_spec
@@ -434,15 +434,16 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
             epoch_start = time.perf_counter()
             bar = tqdm(range(num_batches), desc=f"epoch {epoch}/{t.epochs}", unit="batch",
                        disable=not progress, leave=False)
+            batches = iter(torch.utils.data.DataLoader(
+                EpochBatches(train_set, order, t.batch_size, num_batches, world.rank, world.size),
+                batch_size=None, num_workers=t.workers, pin_memory=device.type == "cuda"))
             out_of_time = False
             for b in bar:
                 if not world.distributed:
                     clock = time.perf_counter() - start_time
-                chosen = order[b * t.batch_size:(b + 1) * t.batch_size]  # the global batch
-                mine = distributed.local_share(chosen, world)  # this rank's windows of it
-                src, tgt = train_set.batch(mine)
-                src = src.to(device).reshape(src.shape[0], src.shape[1], num_joints, 3)
-                tgt = tgt.to(device).reshape(tgt.shape[0], tgt.shape[1], num_joints, 3)
+                src, tgt, global_count = next(batches)  # this rank's share of the global batch b
+                src = src.to(device, non_blocking=True).reshape(src.shape[0], src.shape[1], num_joints, 3)
+                tgt = tgt.to(device, non_blocking=True).reshape(tgt.shape[0], tgt.shape[1], num_joints, 3)
                 src, tgt = augmenter(src, tgt, augment_rng)
                 ratio = 0.0
                 if getattr(model, "teacher_forcing", False) and t.teacher_forcing_until > 0:
@@ -469,7 +470,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                             group["lr"] = cosine_lr(cfg.optim.lr, cfg.optim.min_lr, share)
                     optimizer.zero_grad(set_to_none=True)
                     if world.distributed:  # DDP averages over ranks: weight by this rank's share of the batch
-                        (loss * (len(mine) * world.size / len(chosen))).backward()
+                        (loss * (src.shape[0] * world.size / global_count)).backward()
                     else:
                         loss.backward()
                     if cfg.optim.grad_clip > 0:
@@ -487,6 +488,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     out_of_time = True
                     break
             bar.close()
+            del batches  # its workers, if any, end here
             if stopped == "nan":
                 break
             names = sorted(sums)

@@ -243,3 +243,28 @@ def test_augmented_training_is_seeded_and_resumable(tiny_prepared, tmp_path):
     assert a[1]["train_loss"] == b[1]["train_loss"] == part[1]["train_loss"]
     assert a[1]["val_mae"] == part[1]["val_mae"]
     assert a[0]["train_loss"] != plain[0]["train_loss"]
+
+
+def test_dataloader_workers_give_the_same_training(tiny_prepared, tmp_path):
+    """Batches gathered by two DataLoader worker processes are the ones the training process
+    gathers itself: the same numbers."""
+    train(config(tiny_prepared, "mlp", epochs=2), tmp_path / "main", progress=False)
+    train(config(tiny_prepared, "mlp", epochs=2, workers=2), tmp_path / "workers", progress=False)
+    a, b = records(tmp_path / "main"), records(tmp_path / "workers")
+    assert [r["train_loss"] for r in a] == [r["train_loss"] for r in b]
+    assert [r["val_mae"] for r in a] == [r["val_mae"] for r in b]
+
+
+def test_window_datasets_pickle_as_their_folder(tiny_prepared):
+    """A spawn-started worker receives the folder and the window index, not the arrays."""
+    import pickle
+
+    from motionpred.dataset import WindowDataset
+
+    windows = WindowDataset(tiny_prepared, "train", stride=3)
+    blob = pickle.dumps(windows)
+    assert len(blob) < 4096 + windows.index.nbytes
+    again = pickle.loads(blob)
+    positions = np.arange(min(5, len(windows)))
+    for x, y in zip(windows.batch(positions), again.batch(positions)):
+        assert torch.equal(x, y)
