@@ -132,3 +132,18 @@ def test_a_killed_rank_ends_the_run_without_a_hang(tiny_prepared, tmp_path):
     assert proc.returncode != 0
     assert "motionpred" in stderr and "FAILED" in stderr and "rank" in stderr, stderr[-2000:]
     assert (run / "last.pt").exists()  # the last checkpoint rank 0 wrote is kept
+
+
+def test_the_scaling_benchmark_runs_on_two_processes(tmp_path):
+    """benchmarks/bench_scale.py (what gpu_check.sh runs on GPUs), on 2 CPU processes in small."""
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_scale.py"
+    out = tmp_path / "scale.json"
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2", str(script),
+               "--device", "cpu", "--models", "mlp,gcn", "--dtypes", "float32", "--batch", "4", "--seconds", "0.3",
+               "--warmup", "1", "--threads", "1", "--json", str(out)]
+    proc = subprocess.run(command, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["model"], r["processes"]) for r in rows] == [("mlp", 2), ("gcn", 2)]
+    assert all(r["windows_per_s"] > 0 and r["steps"] >= 1 for r in rows)
