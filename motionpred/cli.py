@@ -457,6 +457,19 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from motionpred.checkpoint import load_checkpoint
+    from motionpred.deploy import export
+    from motionpred.predict import Predictor
+
+    ckpt = load_checkpoint(args.run)
+    predictor = Predictor.from_checkpoint(ckpt)
+    meta = export.checkpoint_metadata(ckpt, predictor)
+    out = export.export(predictor, args.out, args.format, meta)
+    print(f"{out}: {predictor.name} as {args.format}; {meta['input']} -> {meta['output']}")
+    return 0
+
+
 def _split_list(text: str | None, count: int, what: str) -> list[str] | None:
     if not text:
         return None
@@ -698,6 +711,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", help="force the input reader")
     p.add_argument("--only-prediction", action="store_true", help="write only the predicted frames")
     p.set_defaults(func=cmd_predict, outputs=('out',))
+
+    p = sub.add_parser("export", help="write a trained model as one ONNX or TorchScript graph (normalisation "
+                       "and representation inside: raw frames in, predicted frames out)")
+    p.add_argument("run", metavar="RUN", help="a run folder (best.pt) or a checkpoint file")
+    p.add_argument("--format", required=True, help="onnx or torchscript")
+    p.add_argument("--out", required=True, help="the file to write (FILE.onnx or FILE.pt)")
+    _add_overwrite(p)
+    p.set_defaults(func=cmd_export, outputs=('out',))
 
     p = sub.add_parser("models", help="list the registered models and their hyper-parameters")
     p.set_defaults(func=cmd_models)

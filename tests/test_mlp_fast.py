@@ -36,7 +36,9 @@ def run(model: mlp.MLP, src: torch.Tensor, fast: bool, bf16: bool = False,
     src = src.detach().requires_grad_(True)
     torch.manual_seed(seed)
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        out = model(src) if fast else model.reference_forward(src)
+        # training goes through forward (which takes the fast path where it applies); in eval mode
+        # forward is the plain module, so the fast path is called directly to compare it
+        out = (model(src) if model.training else model.fast_forward(src)) if fast else model.reference_forward(src)
     target = torch.randn(out.shape, generator=torch.Generator().manual_seed(seed))
     (out.float() - target).square().mean().backward()
     grads = {name: p.grad.clone() for name, p in model.named_parameters()}
@@ -94,7 +96,7 @@ def test_fast_path_with_bf16_weights_as_inference_copy():
     model = build(num_joints, src_len, tgt_len).to(torch.bfloat16).eval()
     src = torch.randn(BATCH, src_len, num_joints * 3, dtype=torch.bfloat16)
     with torch.no_grad():
-        fast, plain = model(src), model.reference_forward(src)
+        fast, plain = model.fast_forward(src), model.reference_forward(src)
     assert fast.dtype == torch.bfloat16
     assert rel(fast, plain) < BF16_RTOL
 
@@ -104,8 +106,22 @@ def test_no_grad_equals_the_training_node():
     model = build(*SHAPES[0]).eval()
     src = torch.randn(BATCH, SHAPES[0][1], 75)
     with torch.no_grad():
-        quiet = model(src)
-    assert torch.equal(quiet, model(src).detach())
+        quiet = model.fast_forward(src)
+    assert torch.equal(quiet, model.fast_forward(src).detach())
+
+
+def test_prediction_runs_the_plain_module():
+    """The fast path is a training detail: in eval mode (prediction, export) forward is
+    reference_forward, the plain module that exporters trace."""
+    model = build(*SHAPES[0]).eval()
+
+    def refuse(src):
+        raise AssertionError("the fast path ran in eval mode")
+
+    model.fast_forward = refuse
+    src = torch.randn(BATCH, SHAPES[0][1], 75)
+    with torch.no_grad():
+        assert torch.equal(model(src), model.reference_forward(src))
 
 
 @pytest.mark.parametrize("hparams", [{"norm_axis": "time"}, {"dropout": 0.2}])

@@ -24,9 +24,10 @@ Speed, a training detail: `forward` runs the same function with the activations 
 (N, B * D), frames as rows, so that each block's time mixing is one (N, N) @ (N, B * D) matmul
 rather than a batch of B (N, N) @ (N, D) ones, and the block stack is one autograd node
 (motionpred.models.layers.time_mix_stack). `reference_forward` is the plain module's computation,
-on (B, N, D) through the TimeMLPBlock modules; the fast path is taken for the LayerNorm over
-features without dropout (or in eval mode), `reference_forward` otherwise or with
-``fast_path = False``. Both use the same parameters, so checkpoints do not depend on it.
+on (B, N, D) through the TimeMLPBlock modules; the fast path is taken in training, for the
+LayerNorm over features without dropout, `reference_forward` otherwise, in eval mode (prediction
+and export trace the plain module) or with ``fast_path = False``. Both use the same parameters,
+so checkpoints do not depend on it.
 """
 
 import math
@@ -133,10 +134,10 @@ class MLP(MotionModel):
         """src (B, S, D) -> (B, T, D)."""
         cfg = self.config
         fits = src.dim() == 3 and src.shape[1] >= self.frames and src.shape[2] == self.features
-        if (self.fast_path and fits and cfg.norm_axis == "features"
-                and (cfg.dropout == 0.0 or not self.training)):
+        if self.fast_path and self.training and fits and cfg.norm_axis == "features" and cfg.dropout == 0.0:
             return self.fast_forward(src)
-        return self.reference_forward(src)  # also for other shapes: the plain module's errors
+        # prediction and export (eval mode) run the plain module; also other shapes: its errors
+        return self.reference_forward(src)
 
     def fast_forward(self, src: torch.Tensor) -> torch.Tensor:
         """reference_forward with the activations laid out (N, B * D): c[n, b * D + d].
