@@ -470,6 +470,18 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_stream(args: argparse.Namespace) -> int:
+    from motionpred.deploy import replay
+
+    summary = replay.replay_file(args.run, args.input, args.out, input_format=args.format, realtime=args.realtime,
+                                 horizon=args.horizon, progress=not args.quiet)
+    print(f"{args.out}: {summary['frames']} frames streamed at {summary['source_fps']:g} fps through "
+          f"{summary['backend']} ({summary['mapped_joints']} of the model's {summary['joints']} joints from the "
+          f"file); push + predict {summary['latency_ms']['p50']:.2f} ms p50, {summary['latency_ms']['p99']:.2f} ms "
+          f"p99" + (f"; {summary['late_frames']} frames came late" if args.realtime else ""))
+    return 0
+
+
 def _split_list(text: str | None, count: int, what: str) -> list[str] | None:
     if not text:
         return None
@@ -719,6 +731,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the file to write (FILE.onnx or FILE.pt)")
     _add_overwrite(p)
     p.set_defaults(func=cmd_export, outputs=('out',))
+
+    p = sub.add_parser("stream", help="replay a mocap file through the streaming predictor, as a live source")
+    p.add_argument("run", metavar="RUN", help="a run folder or checkpoint, or a file made by `motionpred export`")
+    p.add_argument("--input", required=True, help="the mocap file to replay (.bvh, .amc, .npz, ...)")
+    p.add_argument("--format", help="force the input reader")
+    p.add_argument("--out", required=True, help="OUT.npz (every frame's predicted continuation) or OUT.bvh "
+                   "(the prediction --horizon frames ahead, as a motion to set beside the input)")
+    p.add_argument("--horizon", type=int, help="for a .bvh: which predicted frame (1..T, default T)")
+    p.add_argument("--realtime", action="store_true", help="push the frames at the file's frame rate, in real time")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_overwrite(p)
+    p.set_defaults(func=cmd_stream, outputs=('out',))
 
     p = sub.add_parser("models", help="list the registered models and their hyper-parameters")
     p.set_defaults(func=cmd_models)

@@ -484,3 +484,20 @@ def slerp_aa_np(times: np.ndarray, aa: np.ndarray, new_times: np.ndarray) -> np.
     for k in range(series.shape[1]):
         out[:, k] = Slerp(times, Rotation.from_rotvec(series[:, k]))(new_times).as_rotvec()
     return out.reshape(new_times.shape[:1] + aa.shape[1:])
+
+
+def slerp_pair_aa_np(a: np.ndarray, b: np.ndarray, u: float | np.ndarray) -> np.ndarray:
+    """The rotations a share `u` of the way from `a` to `b` along the shorter arc, every joint at
+    once (what `slerp_aa_np` computes between two samples, without building a Slerp per joint).
+
+    a, b (..., 3) axis-angle; u a scalar in [0, 1] or an array broadcasting against (...) ->
+    (..., 3): a * exp(u * log(a^-1 b)), with scipy's `Rotation`.
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    _check_last_np(a, (3,), "slerp_pair_aa_np")
+    if a.shape != b.shape:
+        raise ValueError(f"slerp_pair_aa_np: a {a.shape} and b {b.shape} differ")
+    ra, rb = Rotation.from_rotvec(a.reshape(-1, 3)), Rotation.from_rotvec(b.reshape(-1, 3))
+    step = (ra.inv() * rb).as_rotvec()  # (K, 3), the shorter arc: angle <= pi
+    share = np.broadcast_to(np.asarray(u, dtype=np.float64), a.shape[:-1]).reshape(-1, 1)
+    return (ra * Rotation.from_rotvec(step * share)).as_rotvec().reshape(a.shape)
