@@ -9,9 +9,9 @@ Started by torchrun, which sets RANK, LOCAL_RANK, WORLD_SIZE and the rendezvous 
 `train` then runs DistributedDataParallel (NCCL on CUDA, one device per process; gloo on CPU):
 
 - ``train.batch_size`` is the global batch; each of the W processes takes ``batch_size / W``
-  windows of it (it must divide; dataset.EpochBatches: every W-th window from its rank). Every process draws the same epoch order from (seed, epoch) and
-  takes its share of each global batch, so the windows seen, the steps and the learning rate do
-  not depend on W: W processes compute what one computes at the same global batch (to float
+  windows of it (it must divide; dataset.EpochBatches: every W-th window from its rank). Every
+  process draws the same epoch order from (seed, epoch) and takes its share of each global
+  batch, so the windows seen, the steps and the learning rate do not depend on W: W processes compute what one computes at the same global batch (to float
   tolerance; a short last batch is weighted by its share, so the mean is over the global batch).
 - Rank 0 alone writes the run folder (lock, config, checkpoints, metrics.jsonl, events) and
   chooses the checkpoint on its validation; its decisions (time budget spent, a non-finite loss,
