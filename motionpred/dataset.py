@@ -20,6 +20,7 @@ which the first src_len + tgt_len are used).
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 import math
@@ -29,7 +30,7 @@ import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -293,6 +294,115 @@ def _percentile_stats(values: np.ndarray, mask: np.ndarray | None) -> dict:
             "count": int(count.min())}
 
 
+# Streaming, with the numbers of the whole-array computation. The reference is numpy over the
+# concatenated training values, float64, (N, C) with C = J*3 channels: mean(0) and std(0) (and
+# their nan- versions) sum each column one row after another from +0.0 (numpy sums pairwise only
+# along the contiguous axis), and the percentiles of a column depend only on its values. So the
+# sums here are sequential too (`_sequential_sum`: a cumulative sum, which has no other order),
+# the std takes a second pass over the values once the mean is known, as numpy's does, and the
+# percentiles come from one channel's values at a time (`_ColumnSpill`): the same bits as the
+# whole-array code, in memory of one clip plus one channel (8 bytes per training frame).
+
+SUM_CHUNK_VALUES = 1 << 20  # values per step of a sequential sum (bounds its temporary)
+SPILL_BLOCK_BYTES = 16 << 20  # rows buffered before a spill writes them as one column-major block
+
+
+def _sequential_sum(values: np.ndarray, total: np.ndarray | float = 0.0) -> np.ndarray:
+    """total + values[0] + values[1] + ..., in that order, along axis 0. values (N, ...) -> (...).
+
+    The order of numpy's sum over axis 0 of a C-ordered (N, C >= 2) array; a 1-D np.sum would sum
+    pairwise and differ in the last bits."""
+    rows = max(1, SUM_CHUNK_VALUES // max(1, math.prod(values.shape[1:])))
+    total = np.broadcast_to(np.asarray(total, dtype=np.float64), values.shape[1:])
+    for start in range(0, len(values), rows):
+        part = values[start:start + rows]
+        buf = np.empty((len(part) + 1,) + values.shape[1:])  # (n + 1, ...): the running total first
+        buf[0] = total
+        buf[1:] = part
+        np.cumsum(buf, axis=0, out=buf)
+        total = buf[-1].copy()
+    return np.array(total, dtype=np.float64)
+
+
+class _ColumnSpill:
+    """Rows (n, C) float64 appended clip by clip to a file, read back one column at a time.
+
+    Rows are buffered and written in blocks, each block column-major (C, m): a column is one
+    contiguous read per block. Plain reads, not a memory map, whose pages would count towards
+    the process's resident memory."""
+
+    def __init__(self, path: Path, columns: int, block_bytes: int = SPILL_BLOCK_BYTES):
+        self.columns = columns
+        self.rows = 0
+        self._file = open(path, "w+b")
+        self._block_rows = max(1, block_bytes // (8 * columns))
+        self._pending: list[np.ndarray] = []
+        self._pending_rows = 0
+        self._blocks: list[tuple[int, int]] = []  # (byte offset, rows) of each block written
+        self._end = 0
+
+    def append(self, rows: np.ndarray) -> None:
+        rows = np.asarray(rows, dtype=np.float64).reshape(len(rows), self.columns)  # (n, C)
+        self._pending.append(rows)
+        self._pending_rows += len(rows)
+        self.rows += len(rows)
+        if self._pending_rows >= self._block_rows:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        block = np.concatenate(self._pending)  # (m, C)
+        self._file.seek(self._end)
+        self._end += self._file.write(np.ascontiguousarray(block.T).tobytes())  # (C, m)
+        self._blocks.append((self._end - block.nbytes, len(block)))
+        self._pending, self._pending_rows = [], 0
+
+    def column(self, j: int) -> np.ndarray:
+        """Column j of every row appended, in order. -> (rows,) float64"""
+        self._flush()
+        out = np.empty(self.rows)
+        position = 0
+        for offset, rows in self._blocks:
+            self._file.seek(offset + j * rows * 8)
+            if self._file.readinto(out[position:position + rows]) != rows * 8:
+                raise OSError(f"{self._file.name}: short read")
+            position += rows
+        return out
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _channel_statistics(values: np.ndarray, masked: bool) -> tuple[float, float, np.ndarray, int]:
+    """One channel's mean, std, percentiles (101,) and count of finite values, NaN left out: the
+    numbers of `_percentile_stats` (np.nanmean, np.nanstd, np.nan/percentile) for its column.
+
+    values (N,) float64 with NaN where masked; `masked` picks np.nanpercentile over np.percentile."""
+    nan = np.isnan(values)
+    count = np.intp(nan.size - np.count_nonzero(nan))
+    zeroed = np.where(nan, 0.0, values)  # nanmean's and nanvar's copy of the values
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.divide(_sequential_sum(zeroed), count)
+        np.subtract(zeroed, mean, out=zeroed)  # nanvar: deviations, then 0 where NaN, squared
+        zeroed[nan] = 0.0
+        np.multiply(zeroed, zeroed, out=zeroed)
+        std = np.sqrt(np.divide(_sequential_sum(zeroed), count))
+        del zeroed
+        pct = np.nanpercentile(values, PERCENTILES) if masked else np.percentile(values, PERCENTILES)  # (101,)
+    return float(mean), float(std), pct, int(np.isfinite(values).sum())
+
+
+def _channel_stats_dict(per_channel: list[tuple[float, float, np.ndarray, int]], num_joints: int) -> dict:
+    """`_percentile_stats`'s dict from the statistics of each of J*3 channels."""
+    mean = np.array([c[0] for c in per_channel])
+    std = np.array([c[1] for c in per_channel])
+    pct = np.stack([c[2] for c in per_channel], axis=-1)  # (101, J*3)
+    return {"mean": mean.reshape(num_joints, 3).tolist(), "std": std.reshape(num_joints, 3).tolist(),
+            "percentiles": pct.reshape(len(PERCENTILES), num_joints, 3).tolist(),
+            "count": min(c[3] for c in per_channel)}
+
+
 # A first frame is a rest pose when at most this share of its rotation values is non-zero while
 # the next frame has at least REST_CONTRAST times as many. Every file of the CMU exp-map release
 # starts so (4 of 114 rotation values non-zero, then a real pose up to 2.6 rad away); a BVH that
@@ -312,32 +422,73 @@ def is_rest_frame(rotations: np.ndarray) -> bool:
     return bool(share <= REST_NONZERO_SHARE and nonzero[1] >= REST_CONTRAST * max(nonzero[0], 1))
 
 
-def kinematic_statistics(clips: Iterable[np.ndarray], max_delta: float) -> dict:
+def kinematic_statistics(clips: Iterable[np.ndarray], max_delta: float, workdir: str | os.PathLike | None = None
+                         ) -> dict:
     """Velocity and acceleration statistics per joint and axis, both kinematics definitions.
 
-    clips: arrays (T, J, 3) of axis-angle. Differences never cross clip boundaries.
+    clips: arrays (T, J, 3) of axis-angle, read one at a time (a generator is fine). Differences
+    never cross clip boundaries. Streaming: each clip's values (and its "rot" velocity, which
+    torch computes per clip) go to a spill file in `workdir` (a temporary folder by default; about
+    16 bytes per value of the clips); the statistics are then computed one channel at a time with
+    the numbers of the whole-array computation (see `_sequential_sum`). Memory: one clip, the
+    spill's buffer and one channel's values.
     """
-    parts: dict[str, list[tuple[np.ndarray, np.ndarray | None]]] = {
-        "aa.velocity": [], "aa.acceleration": [], "rot.velocity": [], "rot.acceleration": []}
-    for aa in clips:
-        if aa.shape[0] < 3:
-            continue
-        t = torch.as_tensor(aa, dtype=torch.float64)
-        for kind in kinematics.KINEMATICS:
-            vel, vmask, acc, amask = kinematics.velocity_and_acceleration(t, kind, max_delta)
-            exact = kind == "rot"  # no mask needed: every value counts
-            parts[f"{kind}.velocity"].append((vel.numpy(), None if exact else vmask.numpy()))
-            parts[f"{kind}.acceleration"].append((acc.numpy(), None if exact else amask.numpy()))
+    with tempfile.TemporaryDirectory(prefix=".kinematics.", dir=workdir) as tmp:
+        aa_spill: _ColumnSpill | None = None
+        rot_spill: _ColumnSpill | None = None
+        lengths = []
+        try:
+            for aa in clips:
+                if aa.shape[0] < 3:
+                    continue
+                t = torch.as_tensor(aa, dtype=torch.float64)  # (T, J, 3)
+                num_joints = t.shape[1]
+                if aa_spill is None:
+                    aa_spill = _ColumnSpill(Path(tmp) / "aa", num_joints * 3)
+                    rot_spill = _ColumnSpill(Path(tmp) / "rot", num_joints * 3)
+                # the aa kinematics are differences of these values, taken per channel below
+                aa_spill.append(t.numpy().reshape(t.shape[0], -1))  # (T, J*3)
+                rot_spill.append(kinematics.rot_velocity(t).numpy().reshape(t.shape[0] - 1, -1))  # (T-1, J*3)
+                lengths.append(t.shape[0])
+            if aa_spill is None:
+                raise MotionpredError("no training clip is long enough for kinematic statistics")
+            per_channel = {"aa.velocity": [], "aa.acceleration": [], "rot.velocity": [], "rot.acceleration": []}
+            lengths = np.asarray(lengths)
+            # the differences inside clips of the concatenated values (T_i), velocities (T_i - 1)
+            inside_values = _inside_clips(lengths)  # (sum T_i - 1,)
+            inside_velocities = _inside_clips(lengths - 1)  # (sum T_i - 2,)
+            for channel in range(aa_spill.columns):
+                values = aa_spill.column(channel)  # (sum T_i,)
+                vel = np.diff(values)[inside_values]  # (sum T_i - 1,): kinematics.aa_velocity
+                del values
+                acc = np.diff(vel)[inside_velocities]  # (sum T_i - 2,): kinematics.aa_acceleration
+                for key, x in (("aa.velocity", vel), ("aa.acceleration", acc)):
+                    per_channel[key].append(_channel_statistics(np.where(np.abs(x) <= max_delta, x, np.nan),
+                                                                masked=True))
+                del vel, acc
+                vel = rot_spill.column(channel)  # (sum T_i - 1,)
+                per_channel["rot.velocity"].append(_channel_statistics(vel, masked=False))
+                acc = np.diff(vel)[inside_velocities]
+                del vel
+                per_channel["rot.acceleration"].append(_channel_statistics(acc, masked=False))
+                del acc
+        finally:
+            for spill in (aa_spill, rot_spill):
+                if spill is not None:
+                    spill.close()
     stats: dict = {"max_delta": max_delta, "percentiles": list(PERCENTILES),
                    "units": "rad/frame (velocity), rad/frame^2 (acceleration)"}
-    for key, chunks in parts.items():
+    for key, channels in per_channel.items():
         kind, quantity = key.split(".")
-        if not chunks:
-            raise MotionpredError("no training clip is long enough for kinematic statistics")
-        values = np.concatenate([c[0] for c in chunks])
-        mask = None if chunks[0][1] is None else np.concatenate([c[1] for c in chunks])
-        stats.setdefault(kind, {})[quantity] = _percentile_stats(values, mask)
+        stats.setdefault(kind, {})[quantity] = _channel_stats_dict(channels, num_joints)
     return stats
+
+
+def _inside_clips(lengths: np.ndarray) -> np.ndarray:
+    """Of the differences x[1:] - x[:-1] of clips of `lengths` concatenated, those within a clip. -> (sum - 1,) bool"""
+    inside = np.ones(int(lengths.sum()) - 1, dtype=bool)
+    inside[np.cumsum(lengths)[:-1] - 1] = False  # last frame of a clip -> first of the next
+    return inside
 
 
 # ----------------------------------------------------------------------------------------------
@@ -453,11 +604,15 @@ def output_mode(out: str | os.PathLike, sources: Sequence[str | os.PathLike], ov
                           "or choose another --out")
 
 
-def _write_prepared(out: Path, mode: str, arrays: dict[str, np.ndarray], meta: dict) -> None:
-    """Write the arrays and meta.json (last: its presence marks a complete folder) into `out`."""
+def _write_prepared(out: Path, mode: str, arrays: dict[str, np.ndarray | Path], meta: dict) -> None:
+    """Write the arrays and meta.json (last: its presence marks a complete folder) into `out`.
+    An array given as a Path is a finished .npy file, moved in (renamed on the same file system)."""
     def write(folder: Path) -> None:
         for name, array in arrays.items():
-            np.save(folder / name, array)
+            if isinstance(array, Path):
+                shutil.move(array, folder / name)
+            else:
+                np.save(folder / name, array)
         _json_dump(meta, folder / "meta.json")
 
     out = out.resolve()  # a link to a folder: the folder it names is written, the link stays
@@ -477,12 +632,125 @@ def _write_prepared(out: Path, mode: str, arrays: dict[str, np.ndarray], meta: d
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+class _GrowingNpy:
+    """A .npy file written a clip at a time, byte for byte what np.save writes for the whole array.
+
+    numpy pads a .npy header so that the length of axis 0 can be rewritten in place (the way
+    appending to a .npy is meant to work): the header is written for 0 rows, the rows are
+    appended as they come, and the final header goes over the first on `close`. Chosen over a
+    first pass that counts frames and fills `open_memmap`: the count is known only after each
+    file is read, resampled and its rest frame dropped, so that pass would read every file twice,
+    and a memory map's pages count towards the resident memory of the process writing it."""
+
+    def __init__(self, path: Path, row_shape: tuple[int, ...], dtype: np.dtype = np.dtype(np.float32)):
+        self.path = path
+        self.row_shape = tuple(row_shape)
+        self.dtype = np.dtype(dtype)
+        self.rows = 0
+        self._file = open(path, "wb")
+        self.header_bytes = self._file.write(self._header(0))
+
+    def _header(self, rows: int) -> bytes:
+        header = io.BytesIO()
+        np.lib.format.write_array_header_1_0(header, {"descr": np.lib.format.dtype_to_descr(self.dtype),
+                                                      "fortran_order": False, "shape": (rows, *self.row_shape)})
+        return header.getvalue()
+
+    def append(self, values: np.ndarray) -> None:
+        """values (n, *row_shape), cast to the file's dtype."""
+        if values.shape[1:] != self.row_shape:
+            raise ValueError(f"{self.path}: rows of shape {values.shape[1:]}, expected {self.row_shape}")
+        self._file.write(np.ascontiguousarray(values, dtype=self.dtype).tobytes())
+        self.rows += len(values)
+
+    def close(self) -> None:
+        if self._file.closed:
+            return
+        header = self._header(self.rows)
+        if len(header) == self.header_bytes:
+            self._file.seek(0)
+            self._file.write(header)
+            self._file.close()
+            return
+        # a numpy that does not pad the header for growth: write the file again behind the right header
+        self._file.close()
+        moved = self.path.with_name(self.path.name + ".rows")
+        os.replace(self.path, moved)
+        with open(moved, "rb") as src, open(self.path, "wb") as dst:
+            src.seek(self.header_bytes)
+            dst.write(header)
+            shutil.copyfileobj(src, dst, 1 << 24)
+        moved.unlink()
+        self.header_bytes = len(header)
+
+    def discard(self) -> None:
+        self._file.close()
+        self.path.unlink(missing_ok=True)
+
+    def read(self, ranges: Iterable[tuple[int, int]]) -> Iterator[np.ndarray]:
+        """Rows [start, start + count) of the closed file, one range at a time. -> (count, *row_shape)
+        Plain reads, not a memory map (whose pages would count towards the resident memory)."""
+        row_values = math.prod(self.row_shape)
+        with open(self.path, "rb") as f:
+            for start, count in ranges:
+                f.seek(self.header_bytes + start * row_values * self.dtype.itemsize)
+                values = np.fromfile(f, dtype=self.dtype, count=count * row_values)
+                if values.size != count * row_values:
+                    raise OSError(f"{self.path}: short read")
+                yield values.reshape(count, *self.row_shape)
+
+
+def _normalization_statistics(train_clips: Callable[[], Iterable[np.ndarray]]) -> dict:
+    """Mean and std per channel of the training clips (T, J, 3), in two passes over them (the std's
+    deviations need the mean), summed in the order of numpy's mean(0)/std(0) over the whole
+    (F, J*3) float64 array, so the numbers are that computation's (see `_sequential_sum`)."""
+    total, frames = 0.0, 0
+    for clip in train_clips():
+        values = clip.reshape(len(clip), -1).astype(np.float64)  # (T, J*3)
+        total = _sequential_sum(values, total)
+        frames += len(values)
+    mean = np.divide(total, np.intp(frames))
+    squares = 0.0
+    for clip in train_clips():
+        deviation = clip.reshape(len(clip), -1).astype(np.float64) - mean  # (T, J*3)
+        np.square(deviation, out=deviation)
+        squares = _sequential_sum(deviation, squares)
+    std = np.sqrt(np.divide(squares, np.intp(frames)))
+    return {"mean": mean.tolist(), "std": np.where(constant_dims(std), 1.0, std).tolist(),
+            "std_floor": STD_FLOOR, "constant_dims": np.nonzero(constant_dims(std))[0].tolist()}
+
+
+def _summary_rows(clip_meta: list[dict], train_windows: list[int], eval_windows: dict[str, list[list[int]]]
+                  ) -> list[dict]:
+    """`PreparedData.summary_rows` of the folder being written, from counts (its own way walks every
+    training window). train_windows: per clip, its training windows at stride 1 (0 for others)."""
+    windows = list(train_windows)
+    for split_windows in eval_windows.values():
+        for index, _ in split_windows:
+            windows[index] += 1
+    rows: dict[tuple[str, str], dict] = {}
+    for c, count in zip(clip_meta, windows):
+        key = (c["split"], c["action"])
+        row = rows.setdefault(key, {"split": c["split"], "action": c["action"], "clips": 0, "frames": 0,
+                                    "windows": 0})
+        row["clips"] += 1
+        row["frames"] += c["frames"]
+        row["windows"] += count
+    order = {s: i for i, s in enumerate(SPLITS)}
+    return sorted(rows.values(), key=lambda r: (order[r["split"]], r["action"]))
+
+
 def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: PrepareConfig | None = None,
             *, progress: bool = True, overwrite: bool = False) -> PrepareSummary:
     """Read, resample, split, window and summarise mocap files into the prepared folder `out`.
 
     `out` must be new, empty or a prepared folder (replaced whole); `overwrite=True` writes the
-    prepared files into any other folder, leaving what else it holds alone (see `output_mode`)."""
+    prepared files into any other folder, leaving what else it holds alone (see `output_mode`).
+
+    Streaming, in memory bounded by the longest clip and one channel of the training split: each
+    file is read, resampled and appended to the arrays (`_GrowingNpy`) in a temporary folder beside
+    `out`, then the statistics are computed from the written float32 values, a clip (normalisation)
+    or a channel (`kinematic_statistics`) at a time; the folder takes the place of `out` at the end."""
     cfg = (cfg or PrepareConfig()).validate()
     out = Path(out)
     output_mode(out, sources, overwrite)  # fail before reading anything; checked again under the lock
@@ -497,101 +765,125 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
     if not clips:
         raise MotionpredError("no file was assigned to a split (check the split lists)")
 
-    skeleton: Skeleton | None = None
-    skipped: list[dict] = []
-    kept: list[Clip] = []
-    sources_meta: list[dict] = []
-    for clip in tqdm(clips, desc="prepare", unit="file", disable=not progress):
-        path = Path(clip.source)
-        try:
-            motion = formats.load(path, format=cfg.format)
-            if skeleton is None:
-                skeleton = motion.skeleton
-            elif not motion.skeleton.same_structure(skeleton):
-                raise MotionFileError(path, f"its skeleton ({motion.num_joints} joints: "
-                                      f"{', '.join(motion.skeleton.names[:4])}, ...) differs from the "
-                                      f"first file's ({len(skeleton)} joints)")
-            motion = motion.resample(cfg.fps)
-            if cfg.drop_rest_frame and is_rest_frame(motion.rotations):
-                motion = motion[1:]
-                clip.first_frame = 1
-        except Exception as err:  # one bad file is skipped with its reason, whatever the reader raised
-            if cfg.strict:
-                if isinstance(err, MotionpredError):
-                    raise
-                raise MotionFileError(path, _reason(path, err)) from err
-            log.debug("skipping %s", path, exc_info=not isinstance(err, MotionpredError))
-            skipped.append({"path": str(path), "reason": _reason(path, err)})
-            continue
-        clip.motion = motion
-        kept.append(clip)
-        sources_meta.append({"path": str(path), "sha256": _sha256(path), "split": clip.split,
-                             "format": cfg.format or formats.detect_format(path)})
-    if not kept or skeleton is None:
-        reasons = "; ".join(f"{s['path']}: {s['reason']}" for s in skipped[:5])  # reasons omit the path
-        raise MotionpredError(f"no usable motion file ({len(skipped)} skipped: {reasons})")
-    if not any(c.split == "train" for c in kept):
-        raise MotionpredError("no usable file in the training split")
+    staging: Path | None = None  # the arrays being written, beside `out` (the same file system)
+    rotations: _GrowingNpy | None = None
+    translations: _GrowingNpy | None = None
+    try:
+        skeleton: Skeleton | None = None
+        skipped: list[dict] = []
+        kept: list[Clip] = []
+        sources_meta: list[dict] = []
+        has_translation = True
+        clip_meta: list[dict] = []
+        train_windows: list[int] = []  # per kept clip: training windows at stride 1, after the jump filter
+        offset = 0
+        eval_windows: dict[str, list[list[int]]] = {"validation": [], "test": []}
+        total_train, kept_train = 0, 0
+        for clip in tqdm(clips, desc="prepare", unit="file", disable=not progress):
+            path = Path(clip.source)
+            try:
+                motion = formats.load(path, format=cfg.format)
+                if skeleton is None:
+                    skeleton = motion.skeleton
+                elif not motion.skeleton.same_structure(skeleton):
+                    raise MotionFileError(path, f"its skeleton ({motion.num_joints} joints: "
+                                          f"{', '.join(motion.skeleton.names[:4])}, ...) differs from the "
+                                          f"first file's ({len(skeleton)} joints)")
+                motion = motion.resample(cfg.fps)
+                if cfg.drop_rest_frame and is_rest_frame(motion.rotations):
+                    motion = motion[1:]
+                    clip.first_frame = 1
+            except Exception as err:  # one bad file is skipped with its reason, whatever the reader raised
+                if cfg.strict:
+                    if isinstance(err, MotionpredError):
+                        raise
+                    raise MotionFileError(path, _reason(path, err)) from err
+                log.debug("skipping %s", path, exc_info=not isinstance(err, MotionpredError))
+                skipped.append({"path": str(path), "reason": _reason(path, err)})
+                continue
+            kept.append(clip)
+            sources_meta.append({"path": str(path), "sha256": _sha256(path), "split": clip.split,
+                                 "format": cfg.format or formats.detect_format(path)})
 
-    # clip index and arrays
-    has_translation = all(c.motion.root_translation is not None for c in kept)
-    clip_meta, rot_parts, trans_parts = [], [], []
-    offset = 0
-    eval_windows: dict[str, list[list[int]]] = {"validation": [], "test": []}
-    total_train, kept_train = 0, 0
-    for index, clip in enumerate(kept):
-        aa = clip.motion.rotations.astype(np.float32)  # (T, J, 3)
-        frames = aa.shape[0]
-        jumps = jump_frames(clip.motion.rotations, cfg.max_jump)
-        entry = {"name": clip.name, "source": clip.source, "split": clip.split, "action": clip.action,
-                 "start": offset, "frames": frames, "jump_frames": jumps.tolist(), "first_frame": clip.first_frame}
-        if clip.split == "train":
-            total_train += len(train_starts(frames, window, np.zeros(0, dtype=np.int64)))
-            kept_train += len(train_starts(frames, window, jumps))
-        else:
-            eval_windows[clip.split].extend([index, int(s)] for s in eval_starts(frames, eval_window, eval_stride))
-        clip_meta.append(entry)
-        rot_parts.append(aa)
+            aa = motion.rotations.astype(np.float32)  # (T, J, 3)
+            if staging is None:
+                make_parent_folder(out)
+                target = out.resolve()  # a link to a folder: the folder it names is written
+                staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+                rotations = _GrowingNpy(staging / "rotations.npy", aa.shape[1:])
+                translations = _GrowingNpy(staging / "translations.npy", (3,))
+            rotations.append(aa)
+            if has_translation and motion.root_translation is None:
+                has_translation = False  # translations.npy only when every clip has one
+                translations.discard()
+            if has_translation:
+                translations.append(motion.root_translation.astype(np.float32))
+
+            frames = aa.shape[0]
+            jumps = jump_frames(motion.rotations, cfg.max_jump)
+            index = len(clip_meta)
+            clip_meta.append({"name": clip.name, "source": clip.source, "split": clip.split, "action": clip.action,
+                              "start": offset, "frames": frames, "jump_frames": jumps.tolist(),
+                              "first_frame": clip.first_frame})
+            train_windows.append(0)
+            if clip.split == "train":
+                total_train += len(train_starts(frames, window, np.zeros(0, dtype=np.int64)))
+                train_windows[-1] = len(train_starts(frames, window, jumps))
+                kept_train += train_windows[-1]
+            else:
+                eval_windows[clip.split].extend([index, int(s)] for s in eval_starts(frames, eval_window, eval_stride))
+            offset += frames
+            del motion, aa
+        if not kept or skeleton is None:
+            reasons = "; ".join(f"{s['path']}: {s['reason']}" for s in skipped[:5])  # reasons omit the path
+            raise MotionpredError(f"no usable motion file ({len(skipped)} skipped: {reasons})")
+        if not any(c.split == "train" for c in kept):
+            raise MotionpredError("no usable file in the training split")
+        rotations.close()
         if has_translation:
-            trans_parts.append(clip.motion.root_translation.astype(np.float32))
-        offset += frames
+            translations.close()
 
-    # statistics of exactly the float32 values that training will read
-    train_aa = [rot_parts[i].astype(np.float64) for i, c in enumerate(kept) if c.split == "train"]
-    flat = np.concatenate([a.reshape(a.shape[0], -1) for a in train_aa])  # (F_train, J*3)
-    mean = flat.mean(0)
-    std = flat.std(0)
-    norm = {"mean": mean.tolist(), "std": np.where(constant_dims(std), 1.0, std).tolist(),
-            "std_floor": STD_FLOOR, "constant_dims": np.nonzero(constant_dims(std))[0].tolist()}
-    kin = kinematic_statistics(train_aa, cfg.max_jump)
+        # statistics of exactly the float32 values that training will read, read back a clip at a time
+        train_ranges = [(c["start"], c["frames"]) for c in clip_meta if c["split"] == "train"]
 
-    meta = {
-        "format": META_FORMAT,
-        "format_version": META_VERSION,
-        "fps": cfg.fps, "src_len": cfg.src_len, "tgt_len": cfg.tgt_len, "max_jump": cfg.max_jump,
-        "representation": "aa",
-        "skeleton": skeleton.to_dict(),
-        "eval_windowing": {"name": cfg.eval_windowing, "window": eval_window, "stride": eval_stride},
-        "clips": clip_meta,
-        "eval_windows": eval_windows,
-        "train_windows": {"stride1_total": total_train, "stride1_kept": kept_train,
-                          "dropped_jump": total_train - kept_train},
-        "normalization": norm,
-        "kinematics": kin,
-        "has_translation": has_translation,
-        "provenance": {"sources": sources_meta, "skipped": skipped},
-        "rest_frames_dropped": sum(c.first_frame for c in kept),
-        "config": asdict(cfg),
-    }
-    arrays = {"rotations.npy": np.concatenate(rot_parts)}
-    if has_translation:
-        arrays["translations.npy"] = np.concatenate(trans_parts)
-    make_parent_folder(out)
-    with sibling_lock(out):  # one prepare at a time writes `out`
-        _write_prepared(out, output_mode(out, sources, overwrite), arrays, meta)
-    data = PreparedData(out)
-    return PrepareSummary(out=out, rows=data.summary_rows(), dropped_windows=total_train - kept_train,
-                          skipped=skipped)
+        def train_clips() -> Iterator[np.ndarray]:
+            return (clip.astype(np.float64) for clip in rotations.read(train_ranges))
+
+        norm = _normalization_statistics(train_clips)
+        kin = kinematic_statistics(train_clips(), cfg.max_jump, workdir=staging)
+
+        meta = {
+            "format": META_FORMAT,
+            "format_version": META_VERSION,
+            "fps": cfg.fps, "src_len": cfg.src_len, "tgt_len": cfg.tgt_len, "max_jump": cfg.max_jump,
+            "representation": "aa",
+            "skeleton": skeleton.to_dict(),
+            "eval_windowing": {"name": cfg.eval_windowing, "window": eval_window, "stride": eval_stride},
+            "clips": clip_meta,
+            "eval_windows": eval_windows,
+            "train_windows": {"stride1_total": total_train, "stride1_kept": kept_train,
+                              "dropped_jump": total_train - kept_train},
+            "normalization": norm,
+            "kinematics": kin,
+            "has_translation": has_translation,
+            "provenance": {"sources": sources_meta, "skipped": skipped},
+            "rest_frames_dropped": sum(c.first_frame for c in kept),
+            "config": asdict(cfg),
+        }
+        arrays = {"rotations.npy": rotations.path}
+        if has_translation:
+            arrays["translations.npy"] = translations.path
+        with sibling_lock(out):  # one prepare at a time writes `out`
+            _write_prepared(out, output_mode(out, sources, overwrite), arrays, meta)
+    finally:
+        for array in (rotations, translations):
+            if array is not None:
+                array.discard()  # closes the file; after the move into `out` there is nothing to remove
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+    data = PreparedData(out)  # reads meta.json back: the folder is complete and readable
+    rows = _summary_rows(data.clips, train_windows, data.meta["eval_windows"])
+    return PrepareSummary(out=out, rows=rows, dropped_windows=total_train - kept_train, skipped=skipped)
 
 
 # ----------------------------------------------------------------------------------------------
