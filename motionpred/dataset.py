@@ -304,7 +304,7 @@ def _percentile_stats(values: np.ndarray, mask: np.ndarray | None) -> dict:
 # whole-array code, in memory of one clip plus one channel (8 bytes per training frame).
 
 SUM_CHUNK_VALUES = 1 << 20  # values per step of a sequential sum (bounds its temporary)
-SPILL_BLOCK_BYTES = 16 << 20  # rows buffered before a spill writes them as one column-major block
+SPILL_BLOCK_BYTES = 8 << 20  # rows buffered before a spill writes them as one column-major block
 
 
 def _sequential_sum(values: np.ndarray, total: np.ndarray | float = 0.0) -> np.ndarray:
@@ -352,11 +352,16 @@ class _ColumnSpill:
     def _flush(self) -> None:
         if not self._pending:
             return
-        block = np.concatenate(self._pending)  # (m, C)
-        self._file.seek(self._end)
-        self._end += self._file.write(np.ascontiguousarray(block.T).tobytes())  # (C, m)
-        self._blocks.append((self._end - block.nbytes, len(block)))
+        block = np.empty((self.columns, self._pending_rows))  # (C, m): the pending rows, transposed
+        position = 0
+        for rows in self._pending:
+            block[:, position:position + len(rows)] = rows.T
+            position += len(rows)
         self._pending, self._pending_rows = [], 0
+        self._file.seek(self._end)
+        self._file.write(memoryview(block).cast("B"))
+        self._blocks.append((self._end, block.shape[1]))
+        self._end += block.nbytes
 
     def column(self, j: int) -> np.ndarray:
         """Column j of every row appended, in order. -> (rows,) float64"""
