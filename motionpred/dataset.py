@@ -9,6 +9,16 @@ A prepared folder holds
 It is written into a temporary folder and renamed into place, so a killed prepare never leaves a
 folder that looks complete, and the same inputs give byte-identical output.
 
+Memory: `prepare` streams, so AMASS-size data (tens of hours) fits in bounded memory. Each file is
+read, resampled and appended to ``rotations.npy`` / ``translations.npy`` in a temporary folder
+beside the output (`_GrowingNpy` says why growing files rather than a counting pass and
+``open_memmap``); the statistics are then computed from those float32 values, read back a clip at
+a time (normalisation) or spilled to disk column-major and read one channel at a time (the
+kinematics, whose exact percentiles need every value of a channel). Peak memory: the longest clip
+and one channel of the training split (8 bytes a frame, a few copies); temporary disk beside the
+output: about 16 bytes per value of the training split. The numbers are those of numpy over the
+whole concatenated arrays, bit for bit (see `_sequential_sum`).
+
 Windows: a window is ``src_len + tgt_len`` consecutive frames. Training windows start at every
 position (a stride is chosen when the Dataset is opened); the paper's filter drops training windows
 that contain an axis-angle jump over ``max_jump`` between consecutive frames. Validation and test
