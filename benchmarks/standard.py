@@ -96,7 +96,8 @@ def finished_run(run: Path, cfg: Config) -> bool:
         saved = json.loads((run / "config.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
         return False
-    return (run / "best.pt").exists() and saved == cfg.to_dict()
+    # through Config, so that fields added since the run (at their defaults) compare equal
+    return (run / "best.pt").exists() and Config.from_dict(saved).to_dict() == cfg.to_dict()
 
 
 def train_recipe(name: str, cfg: Config, run: Path, reuse: bool) -> dict:
@@ -214,8 +215,8 @@ def markdown(result: dict) -> str:
                   f"{t['train_minutes']:.1f} min, {t['epochs']} epochs ({t['steps']} steps, median "
                   f"{t['windows_per_s']:.0f} windows/s), {t['parameters']} parameters; best validation epoch "
                   f"{t['best_epoch']} (by the validation {t.get('selected_on', 'mean')}); {scored}."
-                  + (" Reused: this run was trained by the code of an earlier commit (its earlier report is in "
-                     "this file's git history)." if t.get("reused") else ""), ""]
+                  + (" Reused: this run was trained before the commit named above, by the code of an earlier one."
+                     if t.get("reused") else ""), ""]
         main = rep["tables"][MAIN_TABLE]
         labels = rep["label_ms"]
         lines += [f"### 3d-all (mm) per action", "",
