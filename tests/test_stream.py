@@ -39,6 +39,9 @@ def frames_60(clip: Path) -> np.ndarray:
 
 
 def test_frame_by_frame_equals_the_predictor_on_the_window(run, clip):
+    import motionpred.stream
+
+    assert motionpred.stream.StreamingPredictor is StreamingPredictor  # the documented name
     frames = frames_60(clip)
     stream = StreamingPredictor(run)
     predictor = Predictor.from_checkpoint(run / "best.pt")
