@@ -113,6 +113,7 @@ def synthetic(hours: list[float], workdir: Path | None, seed: int, keep: bool) -
     try:
         start = time.perf_counter()
         pool_clips = write_pool(work / "pool", max(hours), seed)
+        os.sync()  # the pool's writeback would otherwise slow the first prepares down
         print(f"wrote {len(pool_clips)} clips ({max(hours):g} h) in {time.perf_counter() - start:.0f} s",
               file=sys.stderr)
         for h in hours:
