@@ -104,13 +104,14 @@ def test_a_position_model_trains_selects_on_validation_mpjpe_and_beats_nothing_a
         "optim": {"lr": 1e-3, "schedule": "cosine", "min_lr": 1e-5},
         "train": {"epochs": 3, "batch_size": 64, "tensorboard": False, "seed": 1}})
     result = train(cfg, tmp_path / "run", progress=False)
-    assert result.metric == "MPJPE" and result.score_key == "mean"
+    # a protocol folder: chosen on the mean over the actions its tables score (test_protocol_data)
+    assert result.metric == "MPJPE" and result.score_key == "scored_mean"
     history = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in history] == [1, 2, 3]
     # the recorded lr is the cosine's after each epoch: decreasing to min_lr at the end
     lrs = [r["lr"] for r in history]
     assert lrs == sorted(lrs, reverse=True) and lrs[-1] < 0.1 * lrs[0]
-    best = min(history, key=lambda r: r["val_mpjpe"]["mean"])
+    best = min(history, key=lambda r: r["val_mpjpe"]["scored_mean"])
     assert result.best_mae == best["val_mpjpe"]
     # zero-velocity through the same validation function: the mlp starts as zero-velocity
     val = WindowDataset(h36m, "validation", source="positions")
