@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 PREPARED ?= prepared/cmu-li
 # Each demo trains into a new run folder: nothing of an earlier demo (or of yours) is deleted.
 DEMO_STAMP := $(shell date +%Y%m%d-%H%M%S)
-RUN ?= runs/demo-mlp-xyz-$(DEMO_STAMP)
+RUN ?= runs/demo-gcn-xyz-$(DEMO_STAMP)
 # The demo's training budget in minutes (the whole demo takes about 2 more here).
 MINUTES ?= 8
 
@@ -27,12 +27,12 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 # The main job: get the CMU benchmark, prepare it as the field scores it (the cmu-li protocol: LTD's
-# and PGBIG's windows, 50 -> 25 frames), train the siMLPe-style model on 3D joint positions for
+# and PGBIG's windows, 50 -> 25 frames), train the LTD-style graph network on 3D joint positions for
 # $(MINUTES) minutes, and print every table of the protocol beside zero-velocity and PGBIG's rows.
 demo: venv
 	@set -e; dir=$$($(PY) -m motionpred download cmu); \
 	$(PY) -m motionpred prepare "$$dir" --protocol cmu-li --out $(PREPARED) -q; \
-	$(PY) -m motionpred train --data $(PREPARED) --config configs/mlp-xyz.json --max-minutes $(MINUTES) \
+	$(PY) -m motionpred train --data $(PREPARED) --config configs/gcn-xyz.json --max-minutes $(MINUTES) \
 		--out $(RUN); \
 	$(PY) -m motionpred evaluate $(RUN) --data $(PREPARED) --protocol cmu-li --json $(RUN)/test.json -q
 
