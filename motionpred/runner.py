@@ -23,6 +23,25 @@ uncommitted changes) of the code that trained it, read when its training call st
 resumed cell, the resuming call's; ``resumed`` says so), and the machine.
 
 The folder of cells is the caller's: it holds the lock that keeps a second process out.
+
+Several workers: `SharedCells` lets worker processes, on one machine or many, share the cells
+through an Optuna study in an RDB storage (``sqlite:///grid.db`` on one machine, a PostgreSQL or
+MySQL URL for many; the cells' folders on a filesystem every worker sees, at the same path).
+Each cell is one trial enqueued (``enqueue_trial``) by whichever worker finds it neither finished
+nor queued nor running; a worker pops the waiting trials one at a time (`Study.optimize`, whose
+pop is atomic in the database) and holds the cell's lock, a hidden file beside its folder, while it
+trains and scores it under the rule above. A worker's trial records a heartbeat; one whose worker
+has been silent for `GRACE_HEARTBEATS` heartbeats (killed, its machine gone) is failed by the next
+worker that looks (`fail_stale_trials`) and queued again by Optuna's
+`RetryHeartbeatStaleTrialCallback`, so another worker, or a restarted one, resumes the cell from its
+``last.pt`` to the numbers of an uninterrupted run. A worker ends when no trial is waiting or
+running, so idle workers stay to take up a dead one's cell.
+
+Why Optuna's storage rather than Ray: it needs only a database that every machine reaches and one
+pip package, and its trial queue already holds what a grid of long cells needs (an atomic hand-out,
+heartbeats, a dead worker's trial queued again). Ray would add a cluster to start and keep alive (a
+head node, its ports, an object store) for a queue of a few dozen jobs, and its fault tolerance
+re-runs a task from the start where a cell here resumes from the files it left.
 """
 
 from __future__ import annotations
@@ -32,16 +51,20 @@ import json
 import logging
 import os
 import platform
+import re
 import subprocess
 import time
+import uuid
+import warnings
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import motionpred
 from motionpred import models
-from motionpred._io import LOCK_NAME, TEMPORARY_NAME, atomic_write_text
+from motionpred._io import LOCK_NAME, TEMPORARY_NAME, FolderLock, atomic_write_text, sibling_lock
 from motionpred.config import Config
 from motionpred.dataset import PreparedData
 from motionpred.errors import MotionFileError, MotionpredError
@@ -59,8 +82,16 @@ BASELINE = "zero_velocity"  # a cell without a Config: the model that needs no t
 REUSE, EVALUATE, RESUME, TRAIN = "reuse", "evaluate", "resume", "train"
 # differences named in an error message; the rest are counted
 SHOWN_DIFFERENCES = 5
+# several workers (SharedCells)
+OPTUNA_OLDEST = (4, 9)  # RetryHeartbeatStaleTrialCallback and RDBStorage(heartbeat_stale_trial_callback=)
+HEARTBEAT_S = 10  # a worker records that it is alive this often (seconds), and looks for work as often
+GRACE_HEARTBEATS = 3  # heartbeats missed before a worker's cell is taken as abandoned and queued again
+MAX_RETRIES = 3  # a cell whose workers die more often is left unfinished (a later worker queues it again)
+SQLITE_TIMEOUT_S = 60  # how long a worker waits for another's write to a SQLite storage
+OWNER_ATTR = "motionpred_owner"  # the study's user attribute naming the caller's folder of cells
 
 Score = Callable[["motionpred.predict.Predictor", PreparedData], dict]
+Value = Callable[[dict], "float | None"]  # a finished cell's record -> the study's objective (None: none)
 
 
 @dataclass
@@ -313,14 +344,7 @@ def run_cells(cells: Sequence[Cell], data: PreparedData, score: Score, progress:
     by `score(predictor, data)` -> plain JSON dict, merged into its record. Every folder is
     checked before any cell trains. progress: train's per-epoch bars; cells_bar: one bar over
     the cells."""
-    names = [c.name for c in cells]
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
-        raise MotionpredError(f"cells named twice: {', '.join(repeated)}")
-    folders = [Path(c.folder).resolve() for c in cells]
-    shared = sorted({str(f) for f in folders if folders.count(f) > 1})
-    if shared:
-        raise MotionpredError(f"cells sharing a folder: {', '.join(shared)}")
+    _check_cells(cells)
     data_sha = file_sha256(Path(data.root) / "meta.json")
     cells = [_on_data(c, data) for c in cells]
     plan = []
@@ -334,25 +358,42 @@ def run_cells(cells: Sequence[Cell], data: PreparedData, score: Score, progress:
     bar = tqdm(plan, desc="cells", unit="cell", disable=not cells_bar)
     for number, (cell, identity, state) in enumerate(bar, start=1):
         bar.set_postfix_str(cell.name)
-        where = f"[{number}/{len(plan)}] {cell.name}"
-        if state == REUSE:
-            log.info("%s: finished before, reused", where)
-            result.records[cell.name] = read_json(cell.folder / RESULT_FILE)
-            result.reused.append(cell.name)
-            continue
-        train_record = None
-        if state in (TRAIN, RESUME):
-            log.info("%s: %s", where, "resuming from its last.pt" if state == RESUME else "training")
-            train_record = _train(cell, identity, state == RESUME, progress)
-            (result.resumed if state == RESUME else result.trained).append(cell.name)
-        elif cell.config is not None:
-            train_record = read_json(cell.folder / TRAIN_FILE)
-            result.evaluated.append(cell.name)
-        else:
-            result.evaluated.append(cell.name)
-        result.records[cell.name] = _evaluate(cell, identity, train_record, data, score)
+        _run_cell(cell, identity, state, data, score, progress, result, f"[{number}/{len(plan)}] {cell.name}")
     bar.close()
     return result
+
+
+def _run_cell(cell: Cell, identity: dict, state: str, data: PreparedData, score: Score, progress: bool,
+              result: CellsResult, where: str) -> dict:
+    """Bring one cell from `state` to its result.json; its name goes in the list of `result` that says how."""
+    if state == REUSE:
+        log.info("%s: finished before, reused", where)
+        result.records[cell.name] = read_json(cell.folder / RESULT_FILE)
+        result.reused.append(cell.name)
+        return result.records[cell.name]
+    train_record = None
+    if state in (TRAIN, RESUME):
+        log.info("%s: %s", where, "resuming from its last.pt" if state == RESUME else "training")
+        train_record = _train(cell, identity, state == RESUME, progress)
+        (result.resumed if state == RESUME else result.trained).append(cell.name)
+    elif cell.config is not None:
+        train_record = read_json(cell.folder / TRAIN_FILE)
+        result.evaluated.append(cell.name)
+    else:
+        result.evaluated.append(cell.name)
+    result.records[cell.name] = _evaluate(cell, identity, train_record, data, score)
+    return result.records[cell.name]
+
+
+def _check_cells(cells: Sequence[Cell]) -> None:
+    names = [c.name for c in cells]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise MotionpredError(f"cells named twice: {', '.join(repeated)}")
+    folders = [Path(c.folder).resolve() for c in cells]
+    shared = sorted({str(f) for f in folders if folders.count(f) > 1})
+    if shared:
+        raise MotionpredError(f"cells sharing a folder: {', '.join(shared)}")
 
 
 def _on_data(cell: Cell, data: PreparedData) -> Cell:
@@ -361,3 +402,238 @@ def _on_data(cell: Cell, data: PreparedData) -> Cell:
     cfg = Config.from_dict(cell.config.to_dict())  # validated; the caller's Config is not changed
     cfg.data.path = str(data.root)
     return Cell(cell.name, Path(cell.folder), cfg, cell.describe)
+
+
+# ----------------------------------------------------------------------------------------------
+# several workers: the cells shared through an Optuna study
+
+class _Busy(MotionpredError):
+    """A lock that another running process holds."""
+
+
+class _WaitableLock(FolderLock):
+    def _busy(self, record: dict) -> MotionpredError:
+        return _Busy(str(super()._busy(record)))
+
+
+@contextmanager
+def waiting_for_lock(lock_path: Path, what: str | os.PathLike, poll_s: float,
+                     timeout_s: float | None = None) -> Iterator[None]:
+    """Hold the `FolderLock` at `lock_path`, waiting while another process holds it (at most
+    `timeout_s` seconds, then the lock's message naming the holder)."""
+    lock = _WaitableLock(lock_path, what)
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while True:
+        try:
+            lock.acquire()
+            break
+        except _Busy:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise
+            time.sleep(poll_s)
+    try:
+        yield
+    finally:
+        lock.release()
+
+
+def cell_lock_path(cell: Cell) -> Path:
+    """A cell's lock for its workers: a hidden file beside its folder (train holds the one inside it)."""
+    return sibling_lock(cell.folder).path
+
+
+def shown_url(url: str) -> str:
+    """A storage URL for messages: its password, if any, as ***."""
+    return re.sub(r"(://[^:/@]*:)[^@/]*@", r"\1***@", url)
+
+
+def _optuna():
+    try:
+        import optuna
+    except ImportError:
+        raise MotionpredError("--storage: needs optuna, which is not installed (pip install "
+                              "'motionpred[sweep]')") from None
+    found = tuple(int(p) for p in re.findall(r"\d+", optuna.__version__)[:2])
+    if found < OPTUNA_OLDEST:
+        raise MotionpredError(f"--storage: needs optuna >= {'.'.join(map(str, OPTUNA_OLDEST))}, found "
+                              f"{optuna.__version__} (pip install -U 'motionpred[sweep]')")
+    return optuna
+
+
+def check_storage(url: str) -> None:
+    """Refuse, before anything is written, a storage URL no worker could share: one that is not a
+    database URL, names a driver that is not installed, or a SQLite database in memory or in a
+    folder that does not exist. (A server that cannot be reached is found when it is opened.)"""
+    _optuna()
+    import sqlalchemy
+
+    try:
+        parsed = sqlalchemy.engine.make_url(url)
+        sqlalchemy.create_engine(parsed).dispose()  # loads the driver; connects to nothing
+    except Exception as err:
+        raise MotionpredError(f"--storage {shown_url(url)}: not a database URL that Optuna can use "
+                              f"({_first_line(err)})") from None
+    if parsed.get_backend_name() == "sqlite":
+        if parsed.database in (None, "", ":memory:"):
+            raise MotionpredError(f"--storage {url}: a SQLite database in memory cannot be shared; "
+                                  "name a file: sqlite:///PATH.db")
+        folder = Path(parsed.database).parent
+        if not folder.is_dir():
+            raise MotionpredError(f"--storage {url}: no folder {folder} for the SQLite file")
+
+
+class SharedCells:
+    """The cells of one folder shared by worker processes through an Optuna study (see the module's
+    docstring). `add` queues a worker's cells, `work` takes queued cells until none is left.
+
+    storage: an RDB URL (``sqlite:///grid.db``, ``postgresql://user:password@host/db``); study: the
+    study's name; root: the folder holding every cell's folder; owner: an id the caller keeps in
+    that folder, recorded in the study when it is made: a study made for another folder (the same
+    path on another machine's disk, or a folder deleted and made again) is refused. heartbeat_s:
+    how often a worker tells the storage it is alive, and how often an idle one looks for work."""
+
+    def __init__(self, storage: str, study: str, root: str | os.PathLike, owner: str,
+                 heartbeat_s: int = HEARTBEAT_S):
+        check_storage(storage)
+        optuna = self._optuna = _optuna()
+        self.root = Path(root)
+        self.heartbeat_s = heartbeat_s
+        self.url = shown_url(storage)
+        with warnings.catch_warnings():  # the heartbeat is an experimental feature of Optuna's
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            try:
+                kwargs = {"connect_args": {"timeout": SQLITE_TIMEOUT_S}} if storage.startswith("sqlite") else {}
+                self.storage = optuna.storages.RDBStorage(
+                    storage, engine_kwargs=kwargs, heartbeat_interval=heartbeat_s,
+                    grace_period=GRACE_HEARTBEATS * heartbeat_s,
+                    heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
+                        max_retry=MAX_RETRIES))
+                self.study = optuna.create_study(storage=self.storage, study_name=study, load_if_exists=True,
+                                                 direction="minimize")
+            except Exception as err:  # sqlalchemy's: no server, a refused login, a file it cannot write
+                raise MotionpredError(f"--storage {self.url}: cannot open it as an Optuna storage "
+                                      f"({_first_line(err)})") from None
+        recorded = self.study.user_attrs.get(OWNER_ATTR)
+        if recorded is None and not self.study.get_trials(deepcopy=False):
+            self.study.set_user_attr(OWNER_ATTR, owner)
+        elif recorded != owner:
+            raise MotionpredError(f"--storage {self.url}: its study {study!r} was made for another folder than "
+                                  f"{self.root} (the same path on another machine, or a folder made again): "
+                                  "every worker needs the one folder, on a filesystem they all see; to start "
+                                  f"over, delete the study (optuna delete-study --study-name {study!r} "
+                                  "--storage URL) or use another database")
+        self.owner = owner
+
+    def _queued(self) -> dict[str, list]:
+        """Cell name -> its trials waiting or running."""
+        T = self._optuna.trial.TrialState
+        queued: dict[str, list] = {}
+        for trial in self.study.get_trials(deepcopy=False, states=(T.WAITING, T.RUNNING)):
+            queued.setdefault(trial.user_attrs.get("cell"), []).append(trial)
+        return queued
+
+    def add(self, cells: Sequence[Cell], data: PreparedData) -> list[str]:
+        """Check every cell's folder as `run_cells` does, then queue the cells that are neither finished
+        (a result.json) nor waiting nor running; returns their names. The caller holds the lock of
+        `root` meanwhile, so that two workers starting together queue a cell once."""
+        _check_cells(cells)
+        data_sha = file_sha256(Path(data.root) / "meta.json")
+        cells = [_on_data(c, data) for c in cells]
+        for cell in cells:
+            cell_state(cell, cell_identity(cell, data_sha))
+        queued, added = self._queued(), []
+        for cell in cells:
+            if cell.name in queued or (cell.folder / RESULT_FILE).exists():
+                continue
+            self._enqueue(cell)
+            added.append(cell.name)
+        return added
+
+    def _enqueue(self, cell: Cell) -> None:
+        folder = Path(cell.folder).resolve().relative_to(self.root.resolve())
+        # everything a worker needs to rebuild the cell, so that any worker can take any cell
+        self.study.enqueue_trial({}, user_attrs={
+            "cell": cell.name, "folder": folder.as_posix(), "describe": plain(cell.describe),
+            "config": None if cell.config is None else plain(cell.config.to_dict())})
+
+    def work(self, data: PreparedData, score: Score, value: Value, progress: bool = False) -> CellsResult:
+        """Take waiting cells one at a time and bring each to its result.json under the module's rule,
+        until no cell is waiting or running: a worker with nothing to take waits for the others, to
+        take up the cell of one that dies. value(record): the trial's value (the study minimises it;
+        None: the trial is marked pruned, e.g. a cell whose training failed)."""
+        optuna = self._optuna
+        T = optuna.trial.TrialState
+        data_sha = file_sha256(Path(data.root) / "meta.json")
+        result = CellsResult(records={})
+        # the trial this worker holds: {"trial": number, "attrs": its user attributes, "returned": True
+        # once the objective has returned its value}
+        taken: dict = {}
+
+        def objective(trial) -> float:
+            attrs = trial.user_attrs
+            taken.update(trial=trial.number, attrs=attrs)
+            if "cell" not in attrs:  # another worker popped the last waiting cell first
+                raise optuna.TrialPruned("no cell was waiting")
+            cfg = None if attrs["config"] is None else Config.from_dict(attrs["config"])
+            cell = _on_data(Cell(attrs["cell"], self.root / attrs["folder"], cfg, attrs["describe"]), data)
+            where = f"{cell.name} (trial {trial.number})"
+            with waiting_for_lock(cell_lock_path(cell), cell.folder, self.heartbeat_s):
+                identity = cell_identity(cell, data_sha)
+                record = _run_cell(cell, identity, cell_state(cell, identity), data, score, progress, result,
+                                   where)
+            objective_value = value(record)
+            if objective_value is None:
+                raise optuna.TrialPruned(record.get("failed") or "no value to minimise")
+            taken["returned"] = True
+            return float(objective_value)
+
+        while True:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                optuna.storages.fail_stale_trials(self.study)  # a dead worker's cell: failed and queued again
+            states = {t.state for t in self.study.get_trials(deepcopy=False, states=(T.WAITING, T.RUNNING))}
+            if T.WAITING not in states:
+                if T.RUNNING not in states:
+                    return result
+                time.sleep(self.heartbeat_s)  # another worker's cell: stay to take it up if that one dies
+                continue
+            taken.clear()
+            try:
+                self.study.optimize(objective, n_trials=1, gc_after_trial=False)
+            except KeyboardInterrupt:
+                self._requeue(taken)
+                raise
+            except ValueError:
+                if not self._failed_under_us(taken):
+                    raise
+
+    def _requeue(self, taken: dict) -> None:
+        """Queue an interrupted worker's cell again at once, for the other workers."""
+        attrs = taken.get("attrs") or {}
+        if "cell" in attrs and not (self.root / attrs["folder"] / RESULT_FILE).exists():
+            self.study.enqueue_trial({}, user_attrs=attrs)
+            log.info("%s: interrupted, queued again for another worker", attrs["cell"])
+
+    def _failed_under_us(self, taken: dict) -> bool:
+        """Whether this worker's trial was failed by another worker while it ran (its heartbeat late
+        by a whole grace period): Optuna then refuses the value, and the retried trial that another
+        worker took reuses the cell's result.json once this worker releases the cell."""
+        if not taken.get("returned"):
+            return False
+        trial = self.study.get_trials(deepcopy=False)[taken["trial"]]
+        if trial.state != self._optuna.trial.TrialState.FAIL:
+            return False
+        log.warning("%s: its trial %d was taken as abandoned while this worker ran it (heartbeat late); "
+                    "its retry reuses the result", taken["attrs"].get("cell"), trial.number)
+        return True
+
+
+def new_owner_id() -> str:
+    """An id for `SharedCells(owner=...)`, kept by the caller in its folder."""
+    return uuid.uuid4().hex
+
+
+def _first_line(err: Exception) -> str:
+    text = str(err).strip().splitlines()
+    first = text[0] if text else type(err).__name__
+    return f"{type(err).__name__}: {first}" if type(err).__name__ not in first else first
