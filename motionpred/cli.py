@@ -17,6 +17,7 @@ from motionpred.tables import format_table
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
+_SWEEP_HEARTBEAT_S = 10  # runner.HEARTBEAT_S, for the help text without importing torch
 
 
 # ----------------------------------------------------------------------------------------------
@@ -609,17 +610,36 @@ def cmd_plot_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from motionpred import sweep
+    from motionpred import runner, sweep
 
     axes = [sweep.parse_grid(g) for g in args.grid]
-    result = sweep.run_sweep(_train_config(args, validate=False), axes, args.out, progress=not args.quiet)
+    if args.heartbeat is not None:
+        if not args.storage:
+            raise MotionpredError("--heartbeat: only with --storage (a sweep shared by workers)")
+        _check_at_least("--heartbeat", args.heartbeat, 1)
+    if args.storage and not args.verbose:
+        try:  # Optuna repeats each trial's end in its own words (and a failed cell's traceback)
+            import optuna
+
+            optuna.logging.set_verbosity(optuna.logging.ERROR)
+        except ImportError:
+            pass  # the sweep says what to install
+    result = sweep.run_sweep(_train_config(args, validate=False), axes, args.out, progress=not args.quiet,
+                             storage=args.storage, heartbeat_s=args.heartbeat or runner.HEARTBEAT_S)
     columns, flat = sweep.summary_table(result.keys, result.rows)
     shown = [c for c in columns if not c.startswith(("val_mae@", "test_mae@")) or
              c.endswith("@" + (sweep.last_horizon(result.rows) or ""))]
     print(format_table(flat, [c for c in shown if c != "parameters"]))
-    print(f"\ntrained {len(result.trained)}, already finished {len(result.skipped)}; summary: "
-          f"{result.out / (sweep.SUMMARY_STEM + '.md')}" + (f", plot: {result.plot}" if result.plot else ""))
-    return 0
+    if args.storage:
+        done = (f"this worker trained {len(result.trained)}, finished by other workers or before "
+                f"{len(result.skipped)}")
+        if result.unfinished:
+            done += f", unfinished {len(result.unfinished)}"
+    else:
+        done = f"trained {len(result.trained)}, already finished {len(result.skipped)}"
+    print(f"\n{done}; summary: {result.out / (sweep.SUMMARY_STEM + '.md')}"
+          + (f", plot: {result.plot}" if result.plot else ""))
+    return 1 if result.unfinished else 0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -825,6 +845,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a config key (as --set takes it) and its values, e.g. model.hidden=64,128,256 "
                    "or loss.outlier.vel=0,0.05,0.1; repeat for more keys")
     p.add_argument("--out", required=True, metavar="SWEEP_DIR", help="the sweep folder (resumed if it exists)")
+    p.add_argument("--storage", metavar="URL", help="share the grid between workers: start this same command "
+                   "several times, on one machine (sqlite:///grid.db) or on several that see SWEEP_DIR at the "
+                   "same path (postgresql://user:password@host/db); needs pip install 'motionpred[sweep]'")
+    p.add_argument("--heartbeat", type=int, metavar="SECONDS", help="with --storage: how often a worker "
+                   f"tells the storage it is alive (default {_SWEEP_HEARTBEAT_S}); a worker silent for 3 "
+                   "heartbeats is taken as dead and its combination taken up by another")
     _add_train_options(p)
     p.set_defaults(func=cmd_sweep)
     return parser

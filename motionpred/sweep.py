@@ -20,6 +20,17 @@ training resumes from its ``last.pt``, one killed before its first checkpoint st
 combination folder run with another configuration is an error naming the keys. A grid can grow
 between calls (new values of the same keys are new combinations, and the summary covers every
 finished one); the keys and the base config cannot change.
+
+Without a storage one process runs the sweep and holds the sweep folder's lock throughout. With
+``storage`` (``--storage sqlite:///grid.db`` on one machine, a PostgreSQL or MySQL URL for many),
+the same command started several times, on one machine or on several that see the sweep folder at
+the same path, runs workers that share the grid through an Optuna study (`runner.SharedCells`):
+each combination is trained once, by one worker holding its lock; a killed worker's combination is
+taken up by another (or a restarted) worker after three heartbeats and resumed from its
+``last.pt``. A worker holds the sweep folder's lock only while it records the grid and queues its
+combinations, and again while it writes the summary, which every worker does once no combination
+is waiting or running: it is the summary a single process writes. ``sweep.json`` then also names
+the study and holds the id that ties it to this folder.
 """
 
 from __future__ import annotations
@@ -53,6 +64,10 @@ METRICS = {"validation": "val_mae", "test": "test_mae"}
 # key prefixes left out of slugs: "model.hidden" reads as "hidden"
 SLUG_DROP_PREFIXES = ("model.params.", "model.")
 SLUG_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]")
+# workers (a storage given): the sweep folder's lock is held briefly, by one worker at a time
+FOLDER_LOCK_POLL_S = 0.5
+FOLDER_LOCK_WAIT_S = 120  # then the holder is a sweep without --storage (hours), not a worker: say so
+STUDY_PREFIX = "motionpred-sweep:"  # + the sweep folder's absolute path: the study's default name
 
 
 @dataclass
@@ -71,9 +86,10 @@ class SweepResult:
     keys: list[str]
     rows: list[dict]  # finished combinations, best validation MAE first
     trained: list[str] = field(default_factory=list)  # slugs trained (or resumed) by this call
-    skipped: list[str] = field(default_factory=list)  # slugs already finished before this call
+    skipped: list[str] = field(default_factory=list)  # slugs finished before this call (or by other workers)
     baseline: dict | None = None  # zero-velocity: {"val_mae": {...}, "test_mae": {...}}
     plot: Path | None = None
+    unfinished: list[str] = field(default_factory=list)  # workers: slugs whose workers kept dying
 
 
 def parse_grid(spec: str) -> GridAxis:
@@ -146,12 +162,17 @@ def _check_folder(out: Path) -> None:
                               f"({', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''}); choose another --out")
 
 
-def _start(out: Path, base: Config, axes: Sequence[GridAxis]) -> None:
-    """Record the sweep's base config, or check that it is the recorded one."""
+def _start(out: Path, base: Config, axes: Sequence[GridAxis], workers: bool = False) -> dict:
+    """Record the sweep's base config, or check that it is the recorded one; returns sweep.json.
+    workers: name the study the workers share, and the id that ties it to this folder."""
     path = out / SWEEP_FILE
     record = {"base": base.to_dict(), "grid": [{"key": a.key, "values": a.values} for a in axes]}
+    saved = read_json(path) if path.exists() else {}
+    if "workers" in saved:
+        record["workers"] = saved["workers"]
+    elif workers:
+        record["workers"] = {"study": STUDY_PREFIX + str(out.resolve()), "id": runner.new_owner_id()}
     if path.exists():
-        saved = read_json(path)
         diff = runner.config_differences(saved.get("base", {}), record["base"])
         if diff:
             raise MotionpredError(f"{out} holds a sweep with another base configuration (differs in "
@@ -166,6 +187,7 @@ def _start(out: Path, base: Config, axes: Sequence[GridAxis]) -> None:
         record["grid"] = [{"key": k, "values": v} for k, v in grid.items()]
     out.mkdir(parents=True, exist_ok=True)
     write_json(path, record)
+    return record
 
 
 def _scores(predictor, data: PreparedData, batch_size: int) -> dict:
@@ -275,9 +297,20 @@ def load_summary(sweep_dir: str | os.PathLike) -> dict:
     return summary
 
 
+def _objective(record: dict) -> float | None:
+    """What a worker tells the study of a finished combination: its validation MAE at the last horizon."""
+    mae = record.get(METRICS["validation"]) or {}
+    return mae[max(mae, key=int)] if mae else None
+
+
 def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, progress: bool = False,
-              plot: bool = True) -> SweepResult:
-    """Train and evaluate every combination not finished yet, then write the summary and plot."""
+              plot: bool = True, storage: str | None = None,
+              heartbeat_s: int = runner.HEARTBEAT_S) -> SweepResult:
+    """Train and evaluate every combination not finished yet, then write the summary and plot.
+
+    storage: an Optuna RDB URL shared by workers (see the module's docstring); this call is one
+    worker and returns once the whole grid is finished (or cannot be: a cell whose workers kept
+    dying). heartbeat_s: how often a worker tells the storage it is alive."""
     out = Path(out)
     _check_axes(axes)
     if not base.data.path:
@@ -300,46 +333,76 @@ def run_sweep(base: Config, axes: Sequence[GridAxis], out: str | os.PathLike, pr
     clashes = sorted({n for n in names if names.count(n) > 1})
     if clashes:
         raise MotionpredError(f"grid values that give the same folder name: {', '.join(clashes)}")
+    if storage is not None:
+        runner.check_storage(storage)  # before the folder is made
     _check_folder(out)
     make_parent_folder(out)
     out.mkdir(exist_ok=True)
-    with folder_lock(out):  # one sweep at a time in a folder
-        _start(out, base, axes)
-        cells = [runner.Cell(name, out / name, cfg,
-                             {"values": {k: parse_value(v) for k, v in values.items()},
-                              "overrides": [f"{k}={v}" for k, v in values.items()]})
-                 for name, values, cfg in configs]
-        done = runner.run_cells(cells, data, lambda p, d: _scores(p, d, base.train.eval_batch_size),
-                                progress=progress)
-        result = SweepResult(out=out, keys=[a.key for a in axes], rows=[],
-                             trained=done.trained + done.resumed, skipped=done.reused)
-        for name, record in done.records.items():
-            row = _row(record)
-            result.rows.append(row)
-            if name not in done.reused:
-                h = last_horizon([row])
-                log.info("%s: %s epochs (%s), validation MAE@%s %s", name, row["epochs"], row["stopped"], h,
-                         f"{row['val_mae'][h]:.4f}" if row.get("val_mae") else "-")
-        # every finished combination in the folder, not only this call's grid: a grown grid
-        # summarises everything that was trained
-        grid = read_json(out / SWEEP_FILE)["grid"]
-        keys = [g["key"] for g in grid]
-        seen = {r["slug"] for r in result.rows}
-        for values in combinations([GridAxis(g["key"], g["values"]) for g in grid]):
-            path = out / slug(values) / runner.RESULT_FILE
-            if slug(values) not in seen and path.exists():
-                result.rows.append(_row(read_json(path)))
-        result.keys = keys
-        horizon = last_horizon(result.rows)
-        result.rows.sort(key=lambda r: _sort_key(r, horizon or ""))
-        result.baseline = _baseline(out, data, base.train.eval_batch_size)
-        write_summary(out, keys, result.rows, result.baseline)
-        if plot and any(r.get("val_mae") or r.get("test_mae") for r in result.rows):
-            from motionpred import plots
+    cells = [runner.Cell(name, out / name, cfg,
+                         {"values": {k: parse_value(v) for k, v in values.items()},
+                          "overrides": [f"{k}={v}" for k, v in values.items()]})
+             for name, values, cfg in configs]
 
-            metric = "val_mae" if any(r.get("val_mae") for r in result.rows) else "test_mae"
-            baseline = (result.baseline or {}).get(metric, {}).get(horizon)
-            result.plot = plots.plot_sweep(keys, result.rows, out / PLOT_FILE, metric=metric,
-                                           horizon=horizon, baseline=baseline,
-                                           title=f"{base.model.name} sweep: {len(result.rows)} combinations")
+    def score(predictor, data: PreparedData) -> dict:
+        return _scores(predictor, data, base.train.eval_batch_size)
+
+    if storage is None:
+        with folder_lock(out):  # one sweep at a time in a folder
+            _start(out, base, axes)
+            done = runner.run_cells(cells, data, score, progress=progress)
+            result = SweepResult(out=out, keys=[a.key for a in axes], rows=[],
+                                 trained=done.trained + done.resumed, skipped=done.reused)
+            _finish(result, done, base, data, plot)
         return result
+    # workers: the sweep folder's lock only to record the grid and queue it, then to summarise
+    with runner.waiting_for_lock(out / LOCK_NAME, out, FOLDER_LOCK_POLL_S, FOLDER_LOCK_WAIT_S):
+        workers = _start(out, base, axes, workers=True)["workers"]
+        shared = runner.SharedCells(storage, workers["study"], out, workers["id"], heartbeat_s)
+        queued = shared.add(cells, data)
+    log.info("%s: %d combination(s) queued by this worker in study %r", out, len(queued), workers["study"])
+    done = shared.work(data, score, _objective, progress=progress)
+    with runner.waiting_for_lock(out / LOCK_NAME, out, FOLDER_LOCK_POLL_S, FOLDER_LOCK_WAIT_S):
+        result = SweepResult(out=out, keys=[a.key for a in axes], rows=[], trained=done.trained + done.resumed)
+        _finish(result, done, base, data, plot)
+    result.skipped = [r["slug"] for r in result.rows if r["slug"] not in result.trained]
+    result.unfinished = [c.name for c in cells if not (c.folder / runner.RESULT_FILE).exists()]
+    if result.unfinished:
+        log.warning("%s: unfinished (their workers died %d times, or one stopped with an error): %s; "
+                    "start a worker again to queue them again", out, runner.MAX_RETRIES + 1,
+                    ", ".join(result.unfinished))
+    return result
+
+
+def _finish(result: SweepResult, done: runner.CellsResult, base: Config, data: PreparedData, plot: bool) -> None:
+    """The rows of every finished combination in the folder, the summary and the plot; the caller
+    holds the sweep folder's lock."""
+    out = result.out
+    for name, record in done.records.items():
+        row = _row(record)
+        result.rows.append(row)
+        if name not in done.reused:
+            h = last_horizon([row])
+            log.info("%s: %s epochs (%s), validation MAE@%s %s", name, row["epochs"], row["stopped"], h,
+                     f"{row['val_mae'][h]:.4f}" if row.get("val_mae") else "-")
+    # every finished combination in the folder, not only this call's grid: a grown grid
+    # summarises everything that was trained
+    grid = read_json(out / SWEEP_FILE)["grid"]
+    keys = [g["key"] for g in grid]
+    seen = {r["slug"] for r in result.rows}
+    for values in combinations([GridAxis(g["key"], g["values"]) for g in grid]):
+        path = out / slug(values) / runner.RESULT_FILE
+        if slug(values) not in seen and path.exists():
+            result.rows.append(_row(read_json(path)))
+    result.keys = keys
+    horizon = last_horizon(result.rows)
+    result.rows.sort(key=lambda r: _sort_key(r, horizon or ""))
+    result.baseline = _baseline(out, data, base.train.eval_batch_size)
+    write_summary(out, keys, result.rows, result.baseline)
+    if plot and any(r.get("val_mae") or r.get("test_mae") for r in result.rows):
+        from motionpred import plots
+
+        metric = "val_mae" if any(r.get("val_mae") for r in result.rows) else "test_mae"
+        baseline = (result.baseline or {}).get(metric, {}).get(horizon)
+        result.plot = plots.plot_sweep(keys, result.rows, out / PLOT_FILE, metric=metric,
+                                       horizon=horizon, baseline=baseline,
+                                       title=f"{base.model.name} sweep: {len(result.rows)} combinations")
