@@ -22,7 +22,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test,tensorboard,export]'
+	$(PY) -m pip install -q -e '.[test,tensorboard,export,sweep]'
 	$(PY) -m pip install -q --no-deps fairmotion==0.0.4
 	touch $@
 
