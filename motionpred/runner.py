@@ -411,6 +411,10 @@ class _Busy(MotionpredError):
     """A lock that another running process holds."""
 
 
+class _Abandoned(Exception):
+    """This worker's trial was failed by another worker while this one ran it."""
+
+
 class _WaitableLock(FolderLock):
     def _busy(self, record: dict) -> MotionpredError:
         return _Busy(str(super()._busy(record)))
@@ -560,13 +564,15 @@ class SharedCells:
         """Take waiting cells one at a time and bring each to its result.json under the module's rule,
         until no cell is waiting or running: a worker with nothing to take waits for the others, to
         take up the cell of one that dies. value(record): the trial's value (the study minimises it;
-        None: the trial is marked pruned, e.g. a cell whose training failed)."""
+        None: the trial is marked pruned, e.g. a cell whose training failed). A worker that finds the
+        last waiting cell popped under it leaves a pruned trial without a cell (Optuna makes a new
+        trial when none is waiting); no cell is run twice for it."""
         optuna = self._optuna
         T = optuna.trial.TrialState
         data_sha = file_sha256(Path(data.root) / "meta.json")
         result = CellsResult(records={})
-        # the trial this worker holds: {"trial": number, "attrs": its user attributes, "returned": True
-        # once the objective has returned its value}
+        # the trial this worker holds: {"trial": number, "attrs": its user attributes, "finished": True
+        # once the cell's result.json is written}
         taken: dict = {}
 
         def objective(trial) -> float:
@@ -581,10 +587,13 @@ class SharedCells:
                 identity = cell_identity(cell, data_sha)
                 record = _run_cell(cell, identity, cell_state(cell, identity), data, score, progress, result,
                                    where)
+            taken["finished"] = True
+            if self.study.get_trials(deepcopy=False)[trial.number].state != T.RUNNING:
+                # failed by another worker meanwhile: Optuna refuses a value now (see _failed_under_us)
+                raise _Abandoned(f"trial {trial.number} was taken as abandoned")
             objective_value = value(record)
             if objective_value is None:
                 raise optuna.TrialPruned(record.get("failed") or "no value to minimise")
-            taken["returned"] = True
             return float(objective_value)
 
         while True:
@@ -603,7 +612,9 @@ class SharedCells:
             except KeyboardInterrupt:
                 self._requeue(taken)
                 raise
-            except ValueError:
+            except (ValueError, AssertionError):
+                # Optuna's refusal to tell a trial that another worker failed: a ValueError, or, when
+                # that happened between our check and its tell, an assertion in its bookkeeping
                 if not self._failed_under_us(taken):
                     raise
 
@@ -618,7 +629,7 @@ class SharedCells:
         """Whether this worker's trial was failed by another worker while it ran (its heartbeat late
         by a whole grace period): Optuna then refuses the value, and the retried trial that another
         worker took reuses the cell's result.json once this worker releases the cell."""
-        if not taken.get("returned"):
+        if not taken.get("finished"):
             return False
         trial = self.study.get_trials(deepcopy=False)[taken["trial"]]
         if trial.state != self._optuna.trial.TrialState.FAIL:
