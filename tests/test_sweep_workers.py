@@ -238,6 +238,28 @@ def test_a_worker_whose_trial_was_taken_as_abandoned_keeps_going(tiny_prepared, 
     assert epochs_trained(out / "num_blocks-1_optim.lr-0.001") == list(range(1, EPOCHS + 1))
 
 
+@needs_optuna
+def test_a_combination_left_unfinished_is_said_and_queued_again_by_the_next_worker(tiny_prepared, tmp_path,
+                                                                                  monkeypatch, capsys):
+    out, db = tmp_path / "sweep", tmp_path / "grid.db"
+    scores = sweep._scores
+
+    def given_up(predictor, data, batch_size):  # the other cell's workers kept dying: its trial failed
+        study = optuna.load_study(study_name=sweep.STUDY_PREFIX + str(out.resolve()), storage=f"sqlite:///{db}")
+        for trial in study.get_trials(states=(optuna.trial.TrialState.WAITING,)):
+            study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.FAIL)
+        monkeypatch.setattr(sweep, "_scores", scores)
+        return scores(predictor, data, batch_size)
+
+    monkeypatch.setattr(sweep, "_scores", given_up)
+    args = sweep_args(tiny_prepared, out, db, blocks="1")
+    assert cli.main(args) == 1
+    assert "this worker trained 1, finished by other workers or before 0, unfinished 1" in capsys.readouterr().out
+    assert len(json.loads((out / "summary.json").read_text())["rows"]) == 1
+    assert cli.main(args) == 0  # a worker started again queues it again
+    assert "this worker trained 1, finished by other workers or before 1;" in capsys.readouterr().out
+
+
 def one_line_error(capsys, args: list[str], *expected: str) -> None:
     assert cli.main(args) == cli.EXIT_USER_ERROR
     err = capsys.readouterr().err
