@@ -19,6 +19,21 @@ cell again to show that a seed reproduces its numbers, and checks the zero-veloc
 
 renders a report again from a results JSON (to standard output without --out).
 
+The issue-12 grid (both settings, paper-faithful and motionpred's, on cmu60 and cmu-li; about 80
+and 87 minutes, one core each, so both together fit 120 minutes on a 2-core CPU; measured per-cell
+times in the grid files' descriptions). From the repository root, with MOTIONPRED_DATA the data:
+
+    motionpred prepare $MOTIONPRED_DATA/cmu-expmap --out prepared/cmu60
+    motionpred prepare $MOTIONPRED_DATA/cmu-expmap --protocol cmu-li --out prepared/cmu-li
+    python benchmarks/accuracy.py --grid benchmarks/grids/cpu120-cmu60.json --data prepared/cmu60 \
+        --out runs/acc-cmu60 --publish docs/results.md -q &
+    python benchmarks/accuracy.py --grid benchmarks/grids/cpu120-cmu-li.json --data prepared/cmu-li \
+        --out runs/acc-cmu-li --publish docs/results-cmu-li.md -q &
+    wait
+
+Each writes its results JSON beside its report (docs/results.json, docs/results-cmu-li.json);
+tests/test_claims.py then checks that each report renders from its JSON byte for byte.
+
 On a GPU: the same command with `--device cuda --scale 10` (ten times the epochs).
 `--quick` runs a tiny grid (`benchmarks/grids/quick.json`) to check the harness in seconds.
 """
@@ -102,8 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     checks = results["checks"]
     print(f"{Path(args.out) / REPORT_FILE} written ({results['meta']['cells']} cells, "
           f"{results['meta']['trained_now']} trained or resumed now, {results['meta']['evaluated_now']} evaluated)")
-    for claim in claims.aggregate(results["cells"], results["claims_config"])["claims"]:
-        print(f"claim {claim['number']}: {claim['verdict']}: {claim['title']}")
+    for claim in claims.aggregate_results(results)["claims"]:
+        setting = "" if claim.get("setting") is None else f" ({claim['setting']})"
+        print(f"claim {claim['number']}{setting}: {claim['verdict']}: {claim['title']}")
     failed = [name for name, c in checks.items() if not c["passed"]]
     if failed:
         print(f"check(s) FAILED: {', '.join(failed)}; see the report", file=sys.stderr)

@@ -16,7 +16,22 @@ A grid is a JSON file (see ``grids/cpu90.json``)::
      "claims": {"base": "mse", "outlier": "outlier", "deviation": "deviation",
                 "attention": "st_attention", "seq2seq": "seq2seq", "repairs": [...],
                 "optimizer": {"variant": "st_attention", "loss": "mse", "steady": "adam", "other": "noam"}},
-     "determinism_cell": null}                              # or a cell name; null = the cheapest
+     "determinism_cell": null,                              # or a cell name; null = the cheapest
+     "protocol": null}                                      # or "cmu-li": the folder must be that protocol's
+
+``claims`` may instead hold ``{"settings": [{"name": "paper", "base": ..., ...}, ...]}``: the four
+claims are then judged once per setting (each setting its own base, kinematic losses and models;
+``optimizer`` optional: without it claim 4 is not tested in that setting).
+
+Scoring. On a plain folder (``cmu60``) the claims use fairmotion's Euler MAE on the test split,
+the paper's metric. On a protocol folder (``prepare --protocol cmu-li``) every cell is also scored
+on the protocol's own table (``PROTOCOL_CLAIM_TABLES``: cmu-li's per-frame Euler L2 over all 2,826
+test windows, the mean over actions, at the tables' ms labels), and the claims use that metric:
+a grid run on a standard benchmark should be judged by how the field scores that benchmark, and
+one metric for all claims of a report keeps them comparable. The fairmotion MAE of those cells
+stays in results.json. Checkpoints are chosen, and "did the model learn" is judged, on
+validation MAE in both cases (the training loop's metric; `claims.VERDICT_RULES`): the zero-velocity
+cell records its own validation MAE (``val_mae``) for that.
 
 Every cell is a `motionpred.runner` cell trained into ``OUT/runs/<variant>__<loss>__<optim>__s<seed>/``
 and scored with its ``best.pt`` on the test split; the runner's rule decides what is reused,
@@ -50,7 +65,7 @@ from motionpred._io import folder_lock
 from motionpred.config import Config, OptimConfig
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.evaluate import evaluate
+from motionpred.evaluate import evaluate, evaluate_protocol, validation_mae
 from motionpred.train import OPTIMIZERS, choose_device
 
 log = logging.getLogger(__name__)
@@ -64,7 +79,9 @@ CELL_SEPARATOR = "__"
 TRAINING_FIELDS = ("epochs", "train_stride", "batch_size", "patience", "threads")  # of a Cell
 
 GRID_KEYS = {"description", "smoke", "budget", "seeds", "losses", "variants", "extra_cells", "claims",
-             "determinism_cell"}
+             "determinism_cell", "protocol"}
+# the protocol table a protocol folder's claims are judged on (see the module's docstring)
+PROTOCOL_CLAIM_TABLES = {"cmu-li": "angles-all"}
 BUDGET_KEYS = {"epochs", "train_stride", "patience", "threads"}
 VARIANT_KEYS = {"name", "model", "params", "batch_size", "optim", "losses", "seeds", "extra_seeds", "epochs"}
 EXTRA_SEED_KEYS = {"losses", "seeds"}
@@ -72,6 +89,7 @@ EXTRA_CELL_KEYS = {"variant", "losses", "seeds", "optim"}
 # warmup_fraction: Noam's warm-up as a share of the run's steps, so it scales with the budget
 OPTIM_KEYS = {f.name for f in fields(OptimConfig)} | {"warmup_fraction"}
 CLAIM_KEYS = {"base", "outlier", "deviation", "attention", "seq2seq", "repairs", "optimizer"}
+SETTING_KEYS = CLAIM_KEYS | {"name"}
 CLAIM_OPTIMIZER_KEYS = {"variant", "loss", "steady", "other"}
 
 
@@ -130,6 +148,7 @@ class Grid:
     extra_cells: list[dict]
     claims: dict
     determinism_cell: str | None
+    protocol: str | None = None
     sha256: str = ""
     cells: list[Cell] = field(default_factory=list)
 
@@ -287,33 +306,35 @@ def load_grid(path: str | os.PathLike, scale: float = 1.0) -> Grid:
                             "optim": _optim(path, f"{where}.optim", e.get("optim"), by_name[e["variant"]]["optim"])})
 
     claims = raw["claims"]
-    _check_keys(path, "claims", claims, CLAIM_KEYS, sorted(CLAIM_KEYS - {"repairs"}))
-    for key in ("base", "outlier", "deviation"):
-        if claims[key] not in loss_table:
-            raise _fail(path, f"claims.{key}",
-                        f"unknown loss {claims[key]!r}; the grid's losses: {', '.join(loss_table)}")
-    for key in ("attention", "seq2seq"):
-        if claims[key] not in by_name:
-            raise _fail(path, f"claims.{key}", f"unknown variant {claims[key]!r}; known: {', '.join(by_name)}")
-    for j, r in enumerate(claims.get("repairs", [])):
-        if r not in by_name:
-            raise _fail(path, f"claims.repairs[{j}]", f"unknown variant {r!r}; known: {', '.join(by_name)}")
-    opt = claims["optimizer"]
-    _check_keys(path, "claims.optimizer", opt, CLAIM_OPTIMIZER_KEYS, sorted(CLAIM_OPTIMIZER_KEYS))
-    if opt["variant"] not in by_name:
-        raise _fail(path, "claims.optimizer.variant",
-                    f"unknown variant {opt['variant']!r}; known: {', '.join(by_name)}")
-    if opt["loss"] not in loss_table:
-        raise _fail(path, "claims.optimizer.loss", f"unknown loss {opt['loss']!r}")
-    for key in ("steady", "other"):
-        if opt[key] not in OPTIMIZERS:
-            raise _fail(path, f"claims.optimizer.{key}",
-                        f"unknown optimizer {opt[key]!r}; known: {', '.join(OPTIMIZERS)}")
+    if isinstance(claims, dict) and "settings" in claims:
+        _check_keys(path, "claims", claims, {"settings"}, ["settings"])
+        settings = claims["settings"]
+        if not isinstance(settings, list) or not settings:
+            raise _fail(path, "claims.settings", "expected a non-empty list of settings")
+        checked = []
+        for i, setting in enumerate(settings):
+            where = f"claims.settings[{i}]"
+            _check_keys(path, where, setting, SETTING_KEYS, ["name", "base", "outlier", "deviation", "attention",
+                                                             "seq2seq"])
+            _name(path, f"{where}.name", setting["name"])
+            _check_claims(path, where, setting, loss_table, by_name)
+            checked.append({"repairs": [], **setting})
+        if len({c["name"] for c in checked}) != len(checked):
+            raise _fail(path, "claims.settings", "two settings share a name")
+        claims = {"settings": checked}
+    else:
+        _check_keys(path, "claims", claims, CLAIM_KEYS, sorted(CLAIM_KEYS - {"repairs"}))
+        _check_claims(path, "claims", claims, loss_table, by_name)
+        claims = {"repairs": [], **claims}
+    protocol = raw.get("protocol")
+    if protocol is not None and protocol not in PROTOCOL_CLAIM_TABLES:
+        raise _fail(path, "protocol", f"{protocol!r}: the grid scores protocol folders of "
+                                      f"{', '.join(PROTOCOL_CLAIM_TABLES)} (or null: a plain folder)")
 
     grid = Grid(path=path, raw=raw, description=str(raw.get("description", "")), smoke=bool(raw.get("smoke", False)),
                 epochs=epochs, train_stride=stride, patience=patience, threads=threads, seeds=seeds, losses=loss_table,
-                variants=variants, extra_cells=extra_cells, claims={"repairs": [], **claims},
-                determinism_cell=raw.get("determinism_cell"),
+                variants=variants, extra_cells=extra_cells, claims=claims,
+                determinism_cell=raw.get("determinism_cell"), protocol=protocol,
                 sha256=hashlib.sha256(path.read_bytes()).hexdigest())
     grid.cells = expand(grid, scale)
     names = [c.name for c in grid.cells]
@@ -323,6 +344,33 @@ def load_grid(path: str | os.PathLike, scale: float = 1.0) -> Grid:
     if grid.determinism_cell is not None and grid.determinism_cell not in names:
         raise _fail(path, "determinism_cell", f"no cell named {grid.determinism_cell!r}")
     return grid
+
+
+def _check_claims(path: Path, where: str, claims: dict, loss_table: dict, by_name: dict) -> None:
+    """The names of one setting of claims exist in the grid."""
+    for key in ("base", "outlier", "deviation"):
+        if claims[key] not in loss_table:
+            raise _fail(path, f"{where}.{key}",
+                        f"unknown loss {claims[key]!r}; the grid's losses: {', '.join(loss_table)}")
+    for key in ("attention", "seq2seq"):
+        if claims[key] not in by_name:
+            raise _fail(path, f"{where}.{key}", f"unknown variant {claims[key]!r}; known: {', '.join(by_name)}")
+    for j, r in enumerate(claims.get("repairs", [])):
+        if r not in by_name:
+            raise _fail(path, f"{where}.repairs[{j}]", f"unknown variant {r!r}; known: {', '.join(by_name)}")
+    if "optimizer" not in claims:
+        return
+    opt = claims["optimizer"]
+    _check_keys(path, f"{where}.optimizer", opt, CLAIM_OPTIMIZER_KEYS, sorted(CLAIM_OPTIMIZER_KEYS))
+    if opt["variant"] not in by_name:
+        raise _fail(path, f"{where}.optimizer.variant",
+                    f"unknown variant {opt['variant']!r}; known: {', '.join(by_name)}")
+    if opt["loss"] not in loss_table:
+        raise _fail(path, f"{where}.optimizer.loss", f"unknown loss {opt['loss']!r}")
+    for key in ("steady", "other"):
+        if opt[key] not in OPTIMIZERS:
+            raise _fail(path, f"{where}.optimizer.{key}",
+                        f"unknown optimizer {opt[key]!r}; known: {', '.join(OPTIMIZERS)}")
 
 
 def scaled_epochs(epochs: int, scale: float) -> int:
@@ -394,20 +442,47 @@ def runner_cell(cell: Cell, folder: Path, data_dir: Path, device: str, train_win
 
 
 def score(predictor, data: PreparedData) -> dict:
-    """The test split's report: overall and per action (MAE, geodesic, MPJPE, plausibility)."""
+    """The test split's report: overall and per action (MAE, geodesic, MPJPE, plausibility); on a
+    protocol folder also its claim table (`protocol_metric`); for the baseline its validation MAE
+    (`val_mae`, on the windows the trained cells' best_val_mae is measured on)."""
     report = evaluate(predictor, data, "test")
     keys = ("windows", "mae", "geodesic", "mpjpe", "plausibility")
-    return {**{k: report[k] for k in keys},
-            "per_action": {a: {k: r[k] for k in keys} for a, r in report["per_action"].items()}}
+    out = {**{k: report[k] for k in keys},
+           "per_action": {a: {k: r[k] for k in keys} for a, r in report["per_action"].items()}}
+    if predictor.name == BASELINE:
+        out["val_mae"] = validation_mae(predictor, WindowDataset(data, "validation"), data)
+    if data.protocol:
+        out["protocol_metric"] = protocol_score(predictor, data)
+    return out
+
+
+def protocol_score(predictor, data: PreparedData) -> dict:
+    """The protocol table the claims use (PROTOCOL_CLAIM_TABLES), as `evaluate --protocol` scores it."""
+    name = data.protocol["name"]
+    if name not in PROTOCOL_CLAIM_TABLES:
+        raise MotionpredError(f"{data.root}: a {name} folder; the grid scores {', '.join(PROTOCOL_CLAIM_TABLES)} "
+                              "protocol folders or plain ones")
+    table_name = PROTOCOL_CLAIM_TABLES[name]
+    table = evaluate_protocol(predictor, data, baseline=False)["tables"][table_name]
+    return {"protocol": name, "table": table_name, "metric": table["metric"], "unit": table["unit"],
+            "window_rule": table["window_rule"], "windows": table["windows"], "mean": table["mean"],
+            "per_action": {a: {"windows": r["windows"], "values": r["values"]}
+                           for a, r in table["per_action"].items()}}
 
 
 # ----------------------------------------------------------------------------------------------
 # the checks
 
 def _mae_numbers(record: dict) -> dict[str, float]:
+    """Every test number the claims can use: MAE overall and per action, and the protocol table's."""
     out = {f"mae@{h}": v for h, v in record["mae"].items()}
     for action, r in record.get("per_action", {}).items():
         out.update({f"{action} mae@{h}": v for h, v in r["mae"].items()})
+    table = record.get("protocol_metric")
+    if table:
+        out.update({f"{table['table']}@{h}": v for h, v in table["mean"].items()})
+        for action, r in table["per_action"].items():
+            out.update({f"{action} {table['table']}@{h}": v for h, v in r["values"].items()})
     return out
 
 
@@ -458,6 +533,13 @@ def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, de
     data_dir = Path(data_dir).resolve()
     out = Path(out)
     data = PreparedData(data_dir)
+    folder_protocol = data.protocol["name"] if data.protocol else None
+    if folder_protocol != grid.protocol:
+        raise MotionFileError(grid.path, f"the grid is for {grid.protocol or 'a plain folder (cmu60)'}, but "
+                              f"{data_dir} is {folder_protocol or 'a plain folder'}; prepare it with "
+                              + (f"`motionpred prepare SRC --protocol {grid.protocol}`" if grid.protocol else
+                                 "`motionpred prepare SRC` (no --protocol)") + " or use the other grid",
+                              key="protocol")
     device = choose_device(device).type
     train_windows = len(WindowDataset(data, "train", stride=grid.train_stride))
     cells = select(grid.cells, only)
@@ -502,7 +584,8 @@ def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, de
             "data_sha256": runner.file_sha256(data_dir / "meta.json"),
             "test_windows": baseline["windows"], "fps": data.fps,
             "grid_file": str(grid.path), "grid_sha256": grid.sha256, "grid_description": grid.description,
-            "smoke": grid.smoke, "cells": len(cells), "only": only,
+            "smoke": grid.smoke, "cells": len(cells), "only": only, "protocol": grid.protocol,
+            "claim_metric": claims.claim_metric(grid.protocol, PROTOCOL_CLAIM_TABLES.get(grid.protocol)),
             "losses": [{"name": name, "spec": spec} for name, spec in grid.losses.items()],
             "budget": {"base_epochs": grid.epochs, "scale": scale, "epochs": scaled_epochs(grid.epochs, scale),
                        "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads},

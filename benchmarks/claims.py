@@ -14,9 +14,18 @@ Conventions:
   relative change is the mean of the per-pair changes 100 * d_i / b_i, with its own t interval.
 - Two different models share no initialisation, so model against model is an unpaired Welch
   interval (``scipy.stats.ttest_ind(equal_var=False)``), relative to the mean of the reference.
-- A claim's *effect* is oriented so that positive means "as the paper claims". It HOLDS when the
-  whole 95 % interval is above zero, DOES NOT HOLD when the whole interval is below the smallest
-  effect that would still count as the claim (its margin), and is INCONCLUSIVE otherwise.
+- A claim's *effect* is oriented so that positive means "as the paper claims". The verdicts are
+  worded for what was tested (`VERDICT_RULES`, printed verbatim in every report): "reproduced on
+  CMU at this budget" when the whole 95 % interval is above zero, "not reproduced on CMU at this
+  budget" when the whole interval is below the smallest effect that would still count as the
+  claim (its margin), "inconclusive" otherwise, and "no verdict" when a run of the claim's
+  comparison did not beat zero-velocity on validation (a model that has not learned says nothing
+  about a loss or an architecture). The rules are fixed here, before a grid runs.
+- A grid may judge the claims in several *settings* (the paper-faithful one and motionpred's
+  repaired one): each setting names its own base loss, kinematic losses and models.
+- The metric: fairmotion's MAE by default; a results JSON whose ``meta.claim_metric`` names a
+  protocol table (cmu-li's per-frame Euler L2) is judged on that table instead (`metric_view`),
+  with the tables' ms labels as horizons. See `claim_grid`'s docstring for why.
 """
 
 from __future__ import annotations
@@ -31,7 +40,13 @@ from scipy import stats
 from motionpred.tables import markdown_table
 
 CONFIDENCE = 0.95
-HOLDS, DOES_NOT_HOLD, INCONCLUSIVE = "HOLDS", "DOES NOT HOLD", "INCONCLUSIVE"
+# The verdicts, worded for what was tested: CMU data at one budget, not the claim in general.
+REPRODUCED = "reproduced on CMU at this budget"
+NOT_REPRODUCED = "not reproduced on CMU at this budget"
+INCONCLUSIVE = "inconclusive on CMU at this budget"
+NO_VERDICT = "no verdict"
+NOT_TESTED = "not tested in this setting"
+HOLDS, DOES_NOT_HOLD = REPRODUCED, NOT_REPRODUCED  # the names the rules and tests use
 # The paper's sizes: "approximately a 3% improvement after frame 6" (outlier loss) and "a 20%
 # improvement" (spatio-temporal model over seq2seq).
 PAPER_OUTLIER_GAIN_PCT = 3.0
@@ -43,7 +58,21 @@ NEGLIGIBLE_PCT = 1.0
 # Claim 4 compares epoch-to-epoch jitter of the validation loss: under 10 % is no difference.
 STEADINESS_MARGIN_PCT = 10.0
 MAE_DIGITS = 3
-
+# The rules, fixed before the cells run; `render` prints them verbatim.
+VERDICT_RULES = (
+    f"Each claim's effect is oriented so that positive means \"as the paper claims\" and is judged by its "
+    f"{CONFIDENCE:.0%} interval: **{REPRODUCED}** if the whole interval is above 0; **{NOT_REPRODUCED}** if "
+    f"the whole interval is below the claim's margin (half the paper's size where it gives one: "
+    f"{PAPER_OUTLIER_GAIN_PCT * ABOUT_SHARE:g} % for the outlier loss, {PAPER_ATTENTION_GAIN_PCT * ABOUT_SHARE:g} "
+    f"% for the attention model; {NEGLIGIBLE_PCT:g} % of MAE where it gives none; "
+    f"{STEADINESS_MARGIN_PCT:g} % of the validation-loss jitter for the optimizer); **{INCONCLUSIVE}** "
+    f"otherwise. A claim judged at several horizons is {REPRODUCED} only if it is at every one, and "
+    f"{NOT_REPRODUCED} as soon as it is not at one. **{NO_VERDICT}**: a claim whose comparison includes a run "
+    f"(any seed of any model, loss and optimizer the verdict rests on) whose best validation MAE at the "
+    f"last horizon is not below zero-velocity's on the same validation windows gets no verdict, and the "
+    f"report names that run. The verdicts say what this grid found on the CMU data at its budget; "
+    f"they do not say whether the paper's claims hold on its data (AMASS) or at its budget."
+)
 
 # ----------------------------------------------------------------------------------------------
 # statistics
@@ -193,7 +222,8 @@ def summarize_group(members: list[dict], horizons: Sequence[str]) -> dict:
         "wall_s": mean_std([c["wall_s"] for c in members]),
         "epochs": mean_std([c["epochs"] for c in members]),
     }
-    vals = [c["best_val_mae"][horizons[-1]] for c in members if c.get("best_val_mae")]
+    # validation MAE at its own last horizon (frames), whatever metric the test columns use
+    vals = [c["best_val_mae"][max(c["best_val_mae"], key=int)] for c in members if c.get("best_val_mae")]
     summary["best_val_mae_last"] = mean_std(vals) if vals else None
     return summary
 
@@ -258,7 +288,7 @@ def _missing(number: int, title: str, what: str) -> dict:
 
 def claim_outlier(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
     """Claim 1: the outlier loss improves MAE after the first horizon by about 3 %."""
-    title = (f"the outlier loss improves accuracy after frame {horizons[0]} by about "
+    title = (f"the outlier loss improves accuracy after {_at(claims, horizons[0])} by about "
              f"{PAPER_OUTLIER_GAIN_PCT:g} %")
     base, loss, primary = claims["base"], claims["outlier"], claims["attention"]
     margin = PAPER_OUTLIER_GAIN_PCT * ABOUT_SHARE
@@ -285,14 +315,14 @@ def claim_outlier(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
     size = _size_note(last, PAPER_OUTLIER_GAIN_PCT)
     pooled = [l for l in lines if l["subject"].startswith("pooled")]
     pooled_verdict = combine(l["verdict"] for l in pooled) if pooled else None
-    summary = (f"{primary}, {loss} against {base}: improvement at frame {last['horizon']} "
+    summary = (f"{primary}, {loss} against {base}: improvement at {_at(claims, last['horizon'])} "
                f"{_pct(last['effect'])} (95 % CI {_ci(last)}, {_count(last['n'], 'seed pair')}); {size}"
-               + _per_horizon(headline) + (f"; pooled over variants: {pooled_verdict}" if pooled_verdict else ""))
+               + _per_horizon(headline, claims) + (f"; pooled over variants: {pooled_verdict}" if pooled_verdict else ""))
     return {"number": 1, "title": title, "verdict": result, "lines": lines, "summary": summary,
-            "rule": f"per horizon after frame {horizons[0]}: DOES NOT HOLD if the whole 95 % CI of the improvement "
-                    f"is below {margin:g} % (half the paper's {PAPER_OUTLIER_GAIN_PCT:g} %), else HOLDS if it is "
+            "rule": f"per horizon after {_at(claims, horizons[0])}: NOT REPRODUCED if the whole 95 % CI of the improvement "
+                    f"is below {margin:g} % (half the paper's {PAPER_OUTLIER_GAIN_PCT:g} %), else REPRODUCED if it is "
                     f"above 0; "
-                    f"the claim holds if it holds at every horizon and fails if it fails at one"}
+                    f"the claim is reproduced if it is at every horizon and not reproduced if it is not at one"}
 
 
 def _model_of(grouped: dict, variant: str) -> str | None:
@@ -323,13 +353,13 @@ def claim_deviation(grouped: dict, claims: dict, horizons: Sequence[str]) -> dic
     last = headline[-1]
     worse = sum(1 for l in lines if l["subject"] != last["subject"] and l["horizon"] == last["horizon"]
                 and l["verdict"] == HOLDS)
-    summary = (f"pooled over variants, MAE@{last['horizon']} changes by {_pct(last['effect'])} "
+    summary = (f"pooled over variants, {_metric(claims)}@{last['horizon']} changes by {_pct(last['effect'])} "
                f"(95 % CI {_ci(last)}, {_count(last['n'], 'seed pair')}); significantly worse in {worse} of "
-               f"{len(variants)} variants at frame {last['horizon']}" + _per_horizon(headline))
+               f"{len(variants)} variants at {_at(claims, last['horizon'])}" + _per_horizon(headline, claims))
     return {"number": 2, "title": title, "verdict": combine(l["verdict"] for l in headline), "lines": lines,
             "summary": summary,
-            "rule": f"pooled over variants at every horizon: DOES NOT HOLD if the whole 95 % CI of the MAE "
-                    f"increase is below {NEGLIGIBLE_PCT:g} %, else HOLDS if it is above 0"}
+            "rule": f"pooled over variants at every horizon: NOT REPRODUCED if the whole 95 % CI of the {_metric(claims)} "
+                    f"increase is below {NEGLIGIBLE_PCT:g} %, else REPRODUCED if it is above 0"}
 
 
 def claim_attention(grouped: dict, claims: dict, summaries: dict, horizons: Sequence[str]) -> dict:
@@ -358,15 +388,15 @@ def claim_attention(grouped: dict, claims: dict, summaries: dict, horizons: Sequ
         note = "best repair by validation MAE" if best and variant == best[0] else "paper's architecture"
         lines.append(_line(variant, h, [len(grouped[key]), len(ref)], effect, margin, note))
     first = lines[0]
-    summary = (f"{first['subject']} against {claims['seq2seq']} ({base}) at frame {h}: improvement "
+    summary = (f"{first['subject']} against {claims['seq2seq']} ({base}) at {_at(claims, h)}: improvement "
                f"{_pct(first['effect'])} (95 % CI {_ci(first)}); {_size_note(first, PAPER_ATTENTION_GAIN_PCT)}")
     if len(lines) > 1:
         summary += (f"; best repair {lines[1]['subject']}: {_pct(lines[1]['effect'])} (95 % CI {_ci(lines[1])}), "
                     f"{lines[1]['verdict']}")
     return {"number": 3, "title": title, "verdict": first["verdict"], "lines": lines, "summary": summary,
-            "rule": f"MAE@{h}, Welch interval (different models share no initialisation): DOES NOT HOLD if the "
-                    f"whole 95 % CI of the improvement is below {margin:g} % (half the paper's "
-                    f"{PAPER_ATTENTION_GAIN_PCT:g} %), else HOLDS if it is above 0"}
+            "rule": f"{_metric(claims)}@{h}, Welch interval (different models share no initialisation): NOT REPRODUCED if "
+                    f"the whole 95 % CI of the improvement is below {margin:g} % (half the paper's "
+                    f"{PAPER_ATTENTION_GAIN_PCT:g} %), else REPRODUCED if it is above 0"}
 
 
 def claim_optimizer(grouped: dict, claims: dict, horizons: Sequence[str]) -> dict:
@@ -404,15 +434,15 @@ def claim_optimizer(grouped: dict, claims: dict, horizons: Sequence[str]) -> dic
                + (f"validation-loss jitter {opt['other']} vs {opt['steady']} {_pct(lines[0]['effect'])} "
                   f"(95 % CI {_ci(lines[0])})" if lines else
                   "validation-loss jitter needs at least 2 epochs per run")
-               + f"; std over seeds of test MAE@{h}: {opt['other']} {_num(std_o)}, {opt['steady']} {_num(std_s)} "
+               + f"; std over seeds of test {_metric(claims)}@{h}: {opt['other']} {_num(std_o)}, {opt['steady']} {_num(std_s)} "
                  f"(variance ratio {_num(spread['ratio'])}, 95 % CI {_ci(spread, 'lo', 'hi', pct=False)}); "
-                 f"mean MAE@{h} {opt['other']} - {opt['steady']}: {_num(mae['mean'])} (95 % CI "
+                 f"mean {_metric(claims)}@{h} {opt['other']} - {opt['steady']}: {_num(mae['mean'])} (95 % CI "
                  f"{_ci(mae, 'lo', 'hi', pct=False)})")
     return {"number": 4, "title": title, "verdict": result, "lines": lines, "summary": summary,
             "spread": {"std": {opt["other"]: std_o, opt["steady"]: std_s}, "variance_ratio": spread,
                        "mae_difference": mae, "jitter": {opt["other"]: jitter_other, opt["steady"]: jitter_steady}},
             "rule": f"paired over seeds, relative difference of the mean |epoch-to-epoch change| of validation "
-                    f"loss: DOES NOT HOLD if the whole 95 % CI is below {STEADINESS_MARGIN_PCT:g} %, else HOLDS if "
+                    f"loss: NOT REPRODUCED if the whole 95 % CI is below {STEADINESS_MARGIN_PCT:g} %, else REPRODUCED if "
                     f"it is above 0 (and the F interval of the seed-to-seed variance of test MAE does not say the "
                     f"opposite)"}
 
@@ -425,12 +455,21 @@ def _pooled(count: int) -> str:
     return f"pooled over {_count(count, 'variant')}"
 
 
-def _per_horizon(lines: list[dict]) -> str:
+def _per_horizon(lines: list[dict], claims: dict) -> str:
     """The verdict at each horizon, where they differ (the claim's verdict combines them)."""
     verdicts = [l["verdict"] for l in lines]
     if len(set(verdicts)) <= 1:
         return ""
-    return "; by frame: " + ", ".join(f"{l['horizon']} {l['verdict']}" for l in lines)
+    return "; by horizon: " + ", ".join(f"{_at(claims, l['horizon'])} {l['verdict']}" for l in lines)
+
+
+def _at(claims: dict, horizon: str) -> str:
+    """A horizon in words: "frame 24" (fairmotion's MAE) or "400 ms" (a protocol's table labels)."""
+    return f"{horizon} ms" if claims.get("horizon_unit") == "ms" else f"frame {horizon}"
+
+
+def _metric(claims: dict) -> str:
+    return claims.get("metric_short", "MAE")
 
 
 def _size_note(line: dict, paper_pct: float) -> str:
@@ -444,23 +483,134 @@ def _size_note(line: dict, paper_pct: float) -> str:
     return f"{side} than the paper's {paper_pct:g} % (outside the interval)"
 
 
-def aggregate(cells: Sequence[dict], claims: dict) -> dict:
-    """Summaries per (variant, loss, optimizer), paired loss comparisons and claim verdicts."""
+def claim_metric(protocol: str | None, table: str | None) -> dict:
+    """What the claims are judged on (results meta.claim_metric): fairmotion's MAE on a plain
+    folder, the protocol's table on a protocol folder (`claim_grid.PROTOCOL_CLAIM_TABLES`)."""
+    if protocol is None:
+        return {"key": "mae", "short": "MAE", "horizon_unit": "frame",
+                "name": "fairmotion's Euler-angle MAE in radians, cumulative over frames"}
+    return {"key": "protocol_metric", "short": "Euler L2", "horizon_unit": "ms", "protocol": protocol, "table": table,
+            "name": f"{protocol}'s Euler L2 in radians (table {table}: per frame, not cumulative, over every test "
+                    f"window of the protocol's rule, mean over actions), at the tables' ms labels"}
+
+
+def metric_view(cells: Sequence[dict], metric: dict | None) -> list[dict]:
+    """The cells with "mae" (overall and per action) replaced by the claim metric's values."""
+    if not metric or metric["key"] == "mae":
+        return list(cells)
+    out = []
+    for cell in cells:
+        table = cell.get(metric["key"])
+        if not _ok(cell) or not table:
+            out.append(cell)
+            continue
+        per_action = {a: {**cell.get("per_action", {}).get(a, {}), "mae": r["values"], "windows": r["windows"]}
+                      for a, r in table["per_action"].items()}
+        out.append({**cell, "mae": table["mean"], "per_action": per_action})
+    return out
+
+
+def settings_of(claims: dict) -> list[dict]:
+    """The claim settings of a grid's claims config (one unnamed setting for a flat config)."""
+    if "settings" in claims:
+        return [dict(s) for s in claims["settings"]]
+    return [{"name": None, **claims}]
+
+
+def zero_velocity_validation(cells: Sequence[dict]) -> dict | None:
+    """The baseline cell's validation MAE (`claim_grid.score` records it), or None."""
+    for cell in cells:
+        if cell["config"]["cell"]["seed"] is None and cell.get("val_mae"):
+            return cell["val_mae"]
+    return None
+
+
+def comparison_keys(number: int, grouped: dict, claims: dict) -> list[tuple[str, str, str]]:
+    """The (variant, loss, optimizer) groups a claim's verdict rests on."""
+    def paired(loss: str, variant: str | None = None) -> list:
+        base = claims["base"]
+        return [k for k in grouped if k[1] in (base, loss) and (variant is None or k[0] == variant)
+                and (k[0], loss if k[1] == base else base, k[2]) in grouped]
+    if number == 1:
+        return paired(claims["outlier"], claims["attention"])
+    if number == 2:
+        return paired(claims["deviation"])
+    if number == 3:
+        ref = [k for k in grouped if k[0] == claims["seq2seq"] and k[1] == claims["base"]]
+        return [k for k in ([(claims["attention"], claims["base"], ref[0][2]), ref[0]] if ref else []) if k in grouped]
+    opt = claims.get("optimizer")
+    if not opt:
+        return []
+    return [k for k in ((opt["variant"], opt["loss"], opt["steady"]), (opt["variant"], opt["loss"], opt["other"]))
+            if k in grouped]
+
+
+def not_learned(keys: Sequence[tuple], grouped: dict, zero_val: dict | None) -> list[str]:
+    """The runs of `keys` whose best validation MAE at the last horizon is not below zero-velocity's."""
+    if zero_val is None:
+        return ["(zero-velocity's validation MAE is not in the results: no run can be shown to have learned)"]
+    h = max(zero_val, key=int)
+    out = []
+    for key in keys:
+        members = grouped[key]
+        bad = [c for c in members if not (c.get("best_val_mae") or {}).get(h, math.inf) < zero_val[h]]
+        if bad:
+            values = ", ".join(_num((c.get("best_val_mae") or {}).get(h)) for c in bad)
+            out.append(f"{key[0]} / {key[1]} / {key[2]}: {len(bad)} of {len(members)} seed(s) "
+                       f"(validation MAE@{h} {values} against zero-velocity's {_num(zero_val[h])})")
+    return out
+
+
+def judge_claims(grouped: dict, claims: dict, summaries: dict, horizons: Sequence[str], zero_val: dict | None,
+                 setting: str | None) -> list[dict]:
+    """The four claims in one setting, each withheld (NO_VERDICT) where a run it rests on did not learn."""
+    results = [claim_outlier(grouped, claims, horizons), claim_deviation(grouped, claims, horizons),
+               claim_attention(grouped, claims, summaries, horizons)]
+    if claims.get("optimizer"):
+        results.append(claim_optimizer(grouped, claims, horizons))
+    else:
+        results.append({**_missing(4, "Adam is steadier than Noam for the attention model", "not run in this setting"),
+                        "verdict": NOT_TESTED})
+    for claim in results:
+        claim["setting"] = setting
+        keys = comparison_keys(claim["number"], grouped, claims)
+        claim["compared"] = [list(k) for k in keys]
+        claim["not_learned"] = not_learned(keys, grouped, zero_val) if keys else []
+        if claim["not_learned"]:
+            claim["measured_verdict"] = claim["verdict"]
+            claim["verdict"] = NO_VERDICT
+            claim["summary"] = (f"did not beat zero-velocity on validation: {'; '.join(claim['not_learned'])}. "
+                                f"Measured anyway: {claim['measured_verdict']}; {claim['summary']}")
+    return results
+
+
+def aggregate(cells: Sequence[dict], claims: dict, metric: dict | None = None) -> dict:
+    """Summaries per (variant, loss, optimizer), paired loss comparisons and claim verdicts (per setting)."""
+    metric = metric or claim_metric(None, None)
+    zero_val = zero_velocity_validation(cells)
+    cells = metric_view(cells, metric)
     grouped = groups(cells)
     if not grouped:
-        return {"horizons": [], "groups": [], "paired": [], "claims": [], "failed": [c["name"] for c in cells]}
+        return {"horizons": [], "groups": [], "paired": [], "claims": [], "failed": [c["name"] for c in cells],
+                "metric": metric}
     # numerically: results read back from JSON written with sort_keys have "12" before "6"
     horizons = sorted(next(iter(grouped.values()))[0]["mae"], key=int)
     summaries = {k: summarize_group(m, horizons) for k, m in grouped.items()}
-    result = {
-        "horizons": horizons,
-        "groups": list(summaries.values()),
-        "paired": paired_comparisons(grouped, claims["base"], horizons),
-        "claims": [claim_outlier(grouped, claims, horizons), claim_deviation(grouped, claims, horizons),
-                   claim_attention(grouped, claims, summaries, horizons), claim_optimizer(grouped, claims, horizons)],
-        "failed": [c["name"] for c in cells if not _ok(c)],
-    }
-    return result
+    settings = settings_of(claims)
+    paired, judged = [], []
+    for setting in settings:
+        setting = {**setting, "horizon_unit": metric["horizon_unit"], "metric_short": metric["short"]}
+        losses = None if setting["name"] is None else {setting["outlier"], setting["deviation"]}
+        paired += [p for p in paired_comparisons(grouped, setting["base"], horizons)
+                   if losses is None or p["loss"] in losses]
+        judged += judge_claims(grouped, setting, summaries, horizons, zero_val, setting["name"])
+    return {"horizons": horizons, "groups": list(summaries.values()), "paired": paired, "claims": judged,
+            "failed": [c["name"] for c in cells if not _ok(c)], "metric": metric, "zero_velocity_val": zero_val}
+
+
+def aggregate_results(results: dict) -> dict:
+    """`aggregate` of a results JSON, on the metric its meta names."""
+    return aggregate(results["cells"], results["claims_config"], results["meta"].get("claim_metric"))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -496,11 +646,12 @@ def _label(g: dict) -> list[str]:
 
 REPORT_TITLE = "# Accuracy of models and kinematic losses on "  # how every report begins
 RESULTS_FORMAT = "motionpred-accuracy-grid"
-RESULTS_VERSION = 2
+RESULTS_VERSION = 3  # 3: meta.protocol and meta.claim_metric, the baseline's val_mae, claim settings
 RESULTS_KEYS = ("format", "version", "meta", "claims_config", "variants", "cells", "checks",
                 "ground_truth_plausibility")
 META_KEYS = ("command", "date", "machine", "versions", "data", "data_name", "data_sha256", "test_windows", "fps",
-             "grid_file", "grid_sha256", "grid_description", "smoke", "cells", "only", "losses", "budget",
+             "grid_file", "grid_sha256", "grid_description", "smoke", "cells", "only", "protocol", "claim_metric",
+             "losses", "budget",
              "grid_wall_s", "invocation_wall_s", "trained_now", "evaluated_now")
 CELL_KEYS = ("name", "config", "git", "epochs", "stopped", "history", "best_val_mae", "wall_s", "cpu_s")
 SCORE_KEYS = ("windows", "mae", "geodesic", "mpjpe", "plausibility", "per_action")
@@ -545,7 +696,7 @@ def render(results: dict) -> str:
     check_results(results)
     results = json.loads(json.dumps(results, sort_keys=True))
     meta = results["meta"]
-    agg = aggregate(results["cells"], results["claims_config"])
+    agg = aggregate_results(results)
     horizons = agg["horizons"]
     out = [f"{REPORT_TITLE}{meta['data_name']}", ""]
     if meta.get("smoke"):
@@ -557,6 +708,7 @@ def render(results: dict) -> str:
     if not agg["groups"]:
         return "\n".join(out) + "\n"
     out += _claims_section(agg)
+    out += _learned_section(agg)
     out += _mae_section(agg, horizons)
     out += _per_action_section(agg, horizons)
     out += _plausibility_section(agg, results)
@@ -590,13 +742,16 @@ def _header(meta: dict, results: dict, agg: dict) -> list[str]:
         f"- versions: python {v['python']}, torch {v['torch']}, numpy {v['numpy']}, scipy {v['scipy']}, "
         f"motionpred {v['motionpred']}; trained at git {_git_text(results['cells'])}",
         f"- data: `{meta['data']}` ({meta['data_name']}), test split {meta['test_windows']} windows; "
-        f"MAE is fairmotion's Euler-angle MAE in radians, cumulative over frames "
-        f"{', '.join(agg['horizons'])} at {meta['fps']:g} fps",
+        f"claims and tables use {agg['metric']['name']} ({agg['metric']['short']}), at "
+        f"{', '.join(_at(agg['metric'], h) for h in agg['horizons'])}; {meta['fps']:g} fps",
         f"- grid: `{meta['grid_file']}` (sha256 {meta['grid_sha256'][:12]}), {meta['cells']} cells: "
         f"{meta['grid_description']}",
         f"- budget: {b['epochs']} epoch(s) per run ({b['base_epochs']} in the grid × scale {b['scale']:g}), "
         f"training windows every {b['train_stride']} frames ({b['train_windows']} windows per epoch); "
-        f"best.pt (best validation MAE@{agg['horizons'][-1]}) is evaluated on the test split",
+        f"best.pt (best validation MAE at the last horizon) is evaluated on the test split"
+        + ("" if agg.get("zero_velocity_val") is None else
+           f"; zero-velocity's validation MAE: " + ", ".join(
+               f"{_num(v)} at frame {h}" for h, v in sorted(agg["zero_velocity_val"].items(), key=lambda x: int(x[0])))),
         "- losses: " + ", ".join(f"{loss['name']} = `{loss['spec']}`" for loss in meta["losses"])
         + " (weights as in `motionpred train --loss`; the paper's factor f is the weight f², see the README)",
         f"- wall time: {meta['grid_wall_s'] / 60:.1f} min of training and evaluation over all cells "
@@ -606,10 +761,17 @@ def _header(meta: dict, results: dict, agg: dict) -> list[str]:
     ]
 
 
+def _setting(c: dict) -> str:
+    return "" if c.get("setting") is None else f"{c['setting']}: "
+
+
 def _claims_section(agg: dict) -> list[str]:
-    out = ["## The paper's claims, checked", "",
-           markdown_table(["#", "claim", "verdict", "evidence"],
-                    [[c["number"], c["title"], f"**{c['verdict']}**", c["summary"]] for c in agg["claims"]]), ""]
+    named = any(c.get("setting") is not None for c in agg["claims"])
+    head = (["setting"] if named else []) + ["#", "claim", "verdict", "evidence"]
+    rows = [([c["setting"]] if named else []) + [c["number"], c["title"], f"**{c['verdict']}**", c["summary"]]
+            for c in agg["claims"]]
+    out = ["## The paper's claims, checked", "", f"Verdict rules (fixed before the cells ran): {VERDICT_RULES}", "",
+           markdown_table(head, rows), ""]
     n_values = sorted({n for c in agg["claims"] for l in c["lines"]
                        for n in (l["n"] if isinstance(l["n"], list) else [l["n"]])})
     if n_values:
@@ -620,12 +782,24 @@ def _claims_section(agg: dict) -> list[str]:
     for c in agg["claims"]:
         if not c["lines"]:
             continue
-        out += [f"**Claim {c['number']}** ({c['title']}). Rule: {c['rule']}.", "",
-                markdown_table(["subject", "frame", "n", "effect in the claim's favour", "95 % CI", "verdict", "note"],
+        out += [f"**{_setting(c)}claim {c['number']}** ({c['title']}). Rule: {c['rule']}.", "",
+                markdown_table(["subject", "horizon", "n", "effect in the claim's favour", "95 % CI", "verdict", "note"],
                          [[l["subject"], l["horizon"] or "–", l["n"] if not isinstance(l["n"], list) else
                            " vs ".join(map(str, l["n"])), _pct(l["effect"]), _ci(l), l["verdict"], l["note"]]
                           for l in c["lines"]]), ""]
     return out
+
+
+def _learned_section(agg: dict) -> list[str]:
+    """Which claims got no verdict, and why (the runs that did not beat zero-velocity)."""
+    withheld = [c for c in agg["claims"] if c["verdict"] == NO_VERDICT]
+    if not withheld:
+        return []
+    out = ["## Claims without a verdict", ""]
+    for c in withheld:
+        out.append(f"- {_setting(c)}claim {c['number']} ({c['title']}): {'; '.join(c['not_learned'])}; "
+                   f"measured verdict, not given: {c['measured_verdict']}.")
+    return out + [""]
 
 
 def _mae_section(agg: dict, horizons: Sequence[str]) -> list[str]:
@@ -633,9 +807,10 @@ def _mae_section(agg: dict, horizons: Sequence[str]) -> list[str]:
     best = {h: min(g["mae"][h]["mean"] for g in groups_) for h in horizons}
     rows = [_label(g) + [g["n"]] + [_ms(g["mae"][h], g["mae"][h]["mean"] == best[h]) for h in horizons]
             for g in groups_]
-    return ["## Test MAE (mean ± std over seeds)", "",
+    short = agg["metric"]["short"]
+    return [f"## Test {short} (mean ± std over seeds)", "",
             "As the paper's Tables 1 and 2. Lowest mean per column in bold.", "",
-            markdown_table(["model", "loss", "optimizer", "n"] + [f"MAE@{h}" for h in horizons], rows), ""]
+            markdown_table(["model", "loss", "optimizer", "n"] + [f"{short}@{h}" for h in horizons], rows), ""]
 
 
 def _per_action_section(agg: dict, horizons: Sequence[str]) -> list[str]:
@@ -644,7 +819,7 @@ def _per_action_section(agg: dict, horizons: Sequence[str]) -> list[str]:
     rows = [_label(g) + [_num(g["per_action"][a][h]["mean"]) if a in g["per_action"] else "–" for a in actions]
             for g in agg["groups"]]
     windows = agg["groups"][0]["action_windows"]
-    return [f"## Test MAE@{h} per action (mean over seeds)", "", "Test windows per action in brackets.", "",
+    return [f"## Test {agg['metric']['short']}@{h} per action (mean over seeds)", "", "Test windows per action in brackets.", "",
             markdown_table(["model", "loss", "optimizer"] + [f"{a} ({windows[a]})" for a in actions], rows), ""]
 
 
@@ -675,7 +850,8 @@ def _paired_section(agg: dict, horizons: Sequence[str]) -> list[str]:
         rows.append([p["variant"], f"{p['loss']} − {p['base']}", p["optim"], p["n"]] + cells)
     if not rows:
         return []
-    return ["## Paired comparison of each loss against " + agg["paired"][0]["base"], "",
+    bases = list(dict.fromkeys(p["base"] for p in agg["paired"]))
+    return ["## Paired comparison of each loss against " + " / ".join(bases), "",
             "Same model, optimizer and seeds; mean difference of test MAE (negative: the loss helps), "
             "its 95 % t interval, and the mean relative change.", "",
             markdown_table(["model", "loss", "optimizer", "n"] + [f"Δ MAE@{h}" for h in horizons], rows), ""]

@@ -104,8 +104,17 @@ def cell(variant: str, loss: str, seed: int, mae24: float, optim: str = "adam", 
             "history": [{"epoch": i + 1, "val_loss": v} for i, v in enumerate(val_losses)]}
 
 
+def baseline(val24: float = 1000.0) -> dict:
+    """The zero-velocity cell, with the validation MAE the learned rule compares against."""
+    c = dict(cell("zero_velocity", "-", 0, 26.0, optim="-", model="zero_velocity", val_losses=()),
+             name="zero_velocity", epochs=0, history=[], best_val_mae=None,
+             val_mae={h: val24 * int(h) / 24 for h in HORIZONS})
+    c["config"]["cell"]["seed"] = None
+    return c
+
+
 def claim(cells: list[dict], number: int) -> dict:
-    return er.aggregate(cells, CLAIMS)["claims"][number - 1]
+    return er.aggregate([baseline()] + cells, CLAIMS)["claims"][number - 1]
 
 
 def test_claim_outlier_holds_fails_or_is_inconclusive():
@@ -210,9 +219,7 @@ def synthetic_results() -> dict:
     """A results JSON in the exact schema `claims.render` reads (claims.check_results), with
     made-up numbers: a baseline, two models with two losses and three seeds, a Noam pair, a
     failed cell."""
-    cells = [dict(cell("zero_velocity", "-", 0, 26.0, optim="-", model="zero_velocity", val_losses=()),
-                  name="zero_velocity", epochs=0, history=[], best_val_mae=None)]
-    cells[0]["config"]["cell"]["seed"] = None
+    cells = [baseline(100.0)]
     for variant, base in (("att", 21.0), ("s2s", 24.0)):
         for loss, factor in (("mse", 1.0), ("outlier", 0.97), ("deviation", 1.1)):
             cells += [cell(variant, loss, s, base * factor + 0.3 * s) for s in range(3)]
@@ -233,7 +240,8 @@ def synthetic_results() -> dict:
             "versions": {"python": "3.11", "torch": "2", "numpy": "1", "scipy": "1", "motionpred": "0.1"},
             "data": "/data/cmu60", "data_name": "cmu60", "data_sha256": "ab" * 32, "test_windows": 12, "fps": 25.0,
             "grid_file": "grids/test.json", "grid_sha256": "cd" * 32, "grid_description": "a synthetic grid",
-            "smoke": False, "cells": len(cells), "only": None,
+            "smoke": False, "cells": len(cells), "only": None, "protocol": None,
+            "claim_metric": er.claim_metric(None, None),
             "losses": [{"name": "mse", "spec": "mse"}, {"name": "outlier", "spec": "mse+outlier:vel=0.1"},
                        {"name": "deviation", "spec": "mse+deviation:vel=0.1"}],
             "budget": {"base_epochs": 3, "scale": 1.0, "epochs": 3, "train_stride": 8, "train_windows": 100,
@@ -269,7 +277,8 @@ def test_report_renders_byte_for_byte_from_the_results(tmp_path, capsys):
                  "s2s__outlier__adam__s3", "trained at git 000000000000 (", "1 with uncommitted changes",
                  "mse = `mse`, outlier = `mse+outlier:vel=0.1`", "determinism: passed"):
         assert text in first, text
-    assert "INCONCLUSIVE" in first or "HOLDS" in first
+    assert er.INCONCLUSIVE in first or er.REPRODUCED in first
+    assert er.VERDICT_RULES in first  # the rules, verbatim
 
 
 def test_render_names_a_missing_key(tmp_path, capsys):
@@ -328,7 +337,9 @@ def test_quick_grid_writes_results_and_report(quick_run):
         assert section in report
     verdicts = er.aggregate(results["cells"], results["claims_config"])["claims"]
     assert [c["number"] for c in verdicts] == [1, 2, 3, 4]
-    assert all(c["verdict"] in (er.HOLDS, er.DOES_NOT_HOLD, er.INCONCLUSIVE) for c in verdicts)
+    assert all(c["verdict"] in (er.HOLDS, er.DOES_NOT_HOLD, er.INCONCLUSIVE, er.NO_VERDICT) for c in verdicts)
+    # the learned rule's reference: zero-velocity's validation MAE, recorded by the grid
+    assert set(cells["zero_velocity"]["val_mae"]) == set(cells["zero_velocity"]["mae"])
     # published: the same report, and the results JSON beside it, which renders it again
     assert published.read_text() == report
     assert published.with_suffix(".json").read_text() == (out / "results.json").read_text()
