@@ -376,6 +376,46 @@ def test_gcn_truncated_dct_is_the_low_frequency_projection():
     np.testing.assert_allclose(out.numpy(), expected, atol=1e-6)  # the DCT basis is float32
 
 
+def test_gcn_linear_skip_adds_a_linear_map_of_the_observed_frames():
+    """With the network's output layer at zero the model is x_N + L (x - x_N): here L is set to
+    constant-velocity extrapolation, x_N + (t + 1)(x_N - x_{N-1})."""
+    n, t = 6, 4
+    model = models.build("gcn", 2, 3, 10, t, hidden=8, num_blocks=1, input_frames=n).eval()
+    with torch.no_grad():
+        model.skip.zero_()
+        model.skip[:, n - 2] = -torch.arange(1, t + 1, dtype=torch.float32)
+    src = torch.randn(3, 10, 6)
+    steps = torch.arange(1, t + 1, dtype=torch.float32).view(1, t, 1)
+    expected = src[:, -1:] + steps * (src[:, -1:] - src[:, -2:-1])
+    with torch.no_grad():
+        torch.testing.assert_close(model(src), expected, atol=1e-5, rtol=1e-5)
+
+
+def test_gcn_without_skip_loads_into_a_model_with_one_unchanged():
+    """A checkpoint from before `linear_skip` (no `skip` weight) loads with a zero skip and
+    predicts exactly what it predicted."""
+    old = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1, linear_skip=False).eval()
+    randomize_zero_tensors(old)
+    new = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1).eval()
+    new.load_state_dict(old.state_dict())
+    src = torch.randn(2, 30, 15)
+    with torch.no_grad():
+        torch.testing.assert_close(new(src), old(src), atol=0, rtol=0)
+    assert not new.skip.any()
+
+
+def test_gcn_residual_path_is_not_rounded_under_bf16_autocast():
+    """Untrained, the model is zero-velocity; under bfloat16 autocast its DCT round trip stays in
+    float32, so it still returns the last frame to float32 precision (bfloat16 would be off by
+    about 1e-2 on values of this size)."""
+    model = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1).eval()
+    src = 3 * torch.randn(2, 30, 15)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model(src)
+    assert out.dtype == torch.float32
+    torch.testing.assert_close(out, src[:, -1:].expand(2, 6, 15), atol=1e-4, rtol=0)
+
+
 def test_gcn_refuses_more_coefficients_than_frames():
     with pytest.raises(ValueError, match="dct_coefficients must be at most input_frames \\+ tgt_len = 16"):
         models.build("gcn", 5, 3, 30, 6, input_frames=10, dct_coefficients=17)

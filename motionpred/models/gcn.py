@@ -9,7 +9,8 @@ frames x (B, N, D):
     h = tanh(BN(A_0 cᵀ W_0))                      cᵀ (B, D, K); A (D, D) learnt, W mixes coefficients
     h = h + tanh(BN(A_2b h W_2b)) ... (b = 1..num_blocks, two graph convolutions per block)
     c' = cᵀ + A_out h W_out                       residual in the DCT domain
-    out = (IDCT_K · c')[N:]                       the T frames after the observed ones
+    out = (IDCT_K · c')[N:] + L (x - x_N)         the T frames after the observed ones, plus a
+                                                  learnt linear map L (T, N) of the observed ones
 
 LTD's choices kept: the padded input (the residual's starting point is then "stand still": the
 padded sequence is the zero-velocity prediction), a fully learnt adjacency
@@ -19,7 +20,7 @@ hidden features. LTD observes 10 frames; ``input_frames`` picks that here too. L
 reconstruction of the observed frames; this model's output is only the T predicted ones, so the
 losses see what the metrics score.
 
-With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 3.18 M parameters.
+With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 3.18 M parameters (the skip: 250).
 """
 
 import math
@@ -41,6 +42,10 @@ class Config:
     hidden: int = 256  # features per node inside the network (LTD: 256)
     num_blocks: int = 12  # residual blocks of two graph convolutions (LTD: 12)
     dropout: float = 0.5  # after every graph convolution (LTD: 0.5)
+    # a learnt linear map from the observed frames (as offsets from the last) to the predicted
+    # ones, one weight per (predicted, observed) frame pair shared by every feature, added to the
+    # network's output; zero at the start. Not in LTD.
+    linear_skip: bool = True
 
     def __post_init__(self) -> None:
         for name in ("input_frames", "hidden", "num_blocks"):
@@ -127,12 +132,27 @@ class GCN(MotionModel):
         # initialises them like the others
         nn.init.zeros_(self.layer_out.weight)
         nn.init.zeros_(self.layer_out.bias)
+        self.skip = nn.Parameter(torch.zeros(tgt_len, self.frames)) if cfg.linear_skip else None  # (T, N)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints from before `linear_skip` have no skip: a zero one is exactly that model
+        if self.skip is not None:
+            state_dict.setdefault(prefix + "skip", torch.zeros_like(self.skip))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def forward(self, src: torch.Tensor) -> torch.Tensor:
         """src (B, S, D) -> (B, T, D)."""
         x = src[:, -self.frames:]  # (B, N, D)
         padded = torch.cat([x, x[:, -1:].expand(-1, self.tgt_len, -1)], dim=1)  # (B, N + T, D)
-        c = torch.matmul(self.dct, padded).transpose(1, 2)  # (B, D, K)
+        # the residual path (DCT, the sum, IDCT) stays in the input's precision under autocast:
+        # in bfloat16 its rounding alone moves a prediction by about a millimetre
+        with torch.autocast(src.device.type, enabled=False):
+            c = torch.matmul(self.dct, padded).transpose(1, 2)  # (B, D, K)
         h = self.blocks(self.layer_in(c))  # (B, D, hidden)
-        c = c + self.layer_out(h)  # (B, D, K)
-        return torch.matmul(self.idct, c.transpose(1, 2))  # (B, T, D)
+        delta = self.layer_out(h)  # (B, D, K)
+        with torch.autocast(src.device.type, enabled=False):
+            c = c + delta.to(c.dtype)
+            out = torch.matmul(self.idct, c.transpose(1, 2))  # (B, T, D)
+            if self.skip is not None:
+                out = out + torch.matmul(self.skip, x - x[:, -1:])  # (T, N) @ (B, N, D)
+            return out
