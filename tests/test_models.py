@@ -380,7 +380,7 @@ def test_gcn_linear_skip_adds_a_linear_map_of_the_observed_frames():
     """With the network's output layer at zero the model is x_N + L (x - x_N): here L is set to
     constant-velocity extrapolation, x_N + (t + 1)(x_N - x_{N-1})."""
     n, t = 6, 4
-    model = models.build("gcn", 2, 3, 10, t, hidden=8, num_blocks=1, input_frames=n).eval()
+    model = models.build("gcn", 2, 3, 10, t, hidden=8, num_blocks=1, input_frames=n, linear_skip=True).eval()
     with torch.no_grad():
         model.skip.zero_()
         model.skip[:, n - 2] = -torch.arange(1, t + 1, dtype=torch.float32)
@@ -392,11 +392,11 @@ def test_gcn_linear_skip_adds_a_linear_map_of_the_observed_frames():
 
 
 def test_gcn_without_skip_loads_into_a_model_with_one_unchanged():
-    """A checkpoint from before `linear_skip` (no `skip` weight) loads with a zero skip and
-    predicts exactly what it predicted."""
+    """Weights trained without `linear_skip` (no `skip` tensor) load into a model with it, e.g. to
+    fine-tune, as a zero skip: it predicts exactly what they predicted."""
     old = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1, linear_skip=False).eval()
     randomize_zero_tensors(old)
-    new = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1).eval()
+    new = models.build("gcn", 5, 3, 30, 6, hidden=16, num_blocks=1, linear_skip=True).eval()
     new.load_state_dict(old.state_dict())
     src = torch.randn(2, 30, 15)
     with torch.no_grad():

@@ -20,7 +20,8 @@ hidden features. LTD observes 10 frames; ``input_frames`` picks that here too. L
 reconstruction of the observed frames; this model's output is only the T predicted ones, so the
 losses see what the metrics score.
 
-With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 3.18 M parameters (the skip: 250).
+With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 3.18 M parameters
+(the skip adds T x N = 250).
 """
 
 import math
@@ -44,8 +45,9 @@ class Config:
     dropout: float = 0.5  # after every graph convolution (LTD: 0.5)
     # a learnt linear map from the observed frames (as offsets from the last) to the predicted
     # ones, one weight per (predicted, observed) frame pair shared by every feature, added to the
-    # network's output; zero at the start. Not in LTD.
-    linear_skip: bool = True
+    # network's output; zero at the start. Not in LTD. Off by default: on cmu-li it lowered the
+    # short horizons' error and raised the long ones' (docs/standard.md, "Tried")
+    linear_skip: bool = False
 
     def __post_init__(self) -> None:
         for name in ("input_frames", "hidden", "num_blocks"):
@@ -135,7 +137,7 @@ class GCN(MotionModel):
         self.skip = nn.Parameter(torch.zeros(tgt_len, self.frames)) if cfg.linear_skip else None  # (T, N)
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # checkpoints from before `linear_skip` have no skip: a zero one is exactly that model
+        # weights trained without the skip have none: a zero one is exactly that model
         if self.skip is not None:
             state_dict.setdefault(prefix + "skip", torch.zeros_like(self.skip))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
