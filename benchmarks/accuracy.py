@@ -15,6 +15,13 @@ folder run with another configuration is an error naming the keys. After the gri
 cell again to show that a seed reproduces its numbers, and checks the zero-velocity row against
 `motionpred evaluate --model zero_velocity`.
 
+    python benchmarks/accuracy.py ... --storage sqlite:///runs/grid.db [--heartbeat S]
+
+is one worker of several sharing the grid (start the same command once per worker, on one machine
+or, with a PostgreSQL URL and the folder on a shared filesystem, on several): each cell is trained
+once, a killed worker's cell is resumed by another, and every worker that ends writes the same
+cells' records (`claim_grid.run_grid`; the queue is Optuna's, as for `motionpred sweep --storage`).
+
     python benchmarks/accuracy.py --render RESULTS.json [--out REPORT.md]
 
 renders a report again from a results JSON (to standard output without --out).
@@ -49,6 +56,7 @@ from pathlib import Path
 
 import claims
 from claim_grid import load_grid, run_grid
+from motionpred import runner
 from motionpred._io import atomic_write_text, check_output_file
 from motionpred.errors import MotionpredError
 from motionpred.runner import read_json
@@ -73,6 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "(zero_velocity always runs)")
     parser.add_argument("--publish", metavar="PATH", help="also write the report here, e.g. docs/results.md, "
                         "and the results JSON beside it (docs/results.json)")
+    parser.add_argument("--storage", metavar="URL", help="share the grid with other workers through this Optuna "
+                        "storage: sqlite:///F.db on one machine, postgresql://... for several (the same "
+                        "command started once per worker)")
+    parser.add_argument("--heartbeat", type=int, default=None, metavar="S",
+                        help="with --storage: seconds between a worker's heartbeats (default "
+                        f"{runner.HEARTBEAT_S}); a worker silent for {runner.GRACE_HEARTBEATS} of them is "
+                        "taken as dead and its cell is resumed by another")
     parser.add_argument("--render", metavar="RESULTS", help="only render the report of a results JSON")
     parser.add_argument("--quick", action="store_true", help="the tiny smoke-test grid (overrides --grid)")
     parser.add_argument("--list", action="store_true", help="list the cells and exit")
@@ -98,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if not args.data or not args.out:
             raise MotionpredError("--data and --out are required (or --render RESULTS, or --list)")
+        if args.heartbeat is not None and (args.storage is None or args.heartbeat < 1):
+            raise MotionpredError("--heartbeat: needs --storage" if args.storage is None else
+                                  f"--heartbeat: must be at least 1 second, got {args.heartbeat}")
         publish = Path(args.publish) if args.publish else None
         if publish is not None:  # before the hours of training, not after
             check_published(publish)
@@ -106,8 +124,9 @@ def main(argv: list[str] | None = None) -> int:
         with logging_redirect_tqdm():
             results = run_grid(grid, args.data, args.out, device=args.device, only=args.only,
                                progress=not args.quiet, scale=args.scale,
-                               command="python benchmarks/accuracy.py " + shlex.join(argv))
-        write(results, Path(args.out), publish)
+                               command="python benchmarks/accuracy.py " + shlex.join(argv),
+                               storage=args.storage, heartbeat_s=args.heartbeat or runner.HEARTBEAT_S,
+                               finish=lambda results: write(results, Path(args.out), publish))
     except MotionpredError as err:
         print(f"accuracy: error: {err}", file=sys.stderr)
         return EXIT_USER_ERROR

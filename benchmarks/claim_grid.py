@@ -56,16 +56,17 @@ import time
 from dataclasses import asdict, dataclass, field, fields
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import claims
 import motionpred
 from motionpred import losses, models, runner
-from motionpred._io import folder_lock
+from motionpred._io import LOCK_NAME, folder_lock
 from motionpred.config import Config, OptimConfig
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionFileError, MotionpredError
 from motionpred.evaluate import evaluate, evaluate_protocol, validation_mae
+from motionpred.runner import read_json
 from motionpred.train import OPTIMIZERS, choose_device
 
 log = logging.getLogger(__name__)
@@ -76,6 +77,11 @@ ZERO_VELOCITY_TOLERANCE = 1e-9  # the CLI and the harness run the same code on t
 DEFAULT_BATCH_SIZE = 128
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 CELL_SEPARATOR = "__"
+# several workers (--storage): the study they share, and how long one waits for the folder's lock
+WORKERS_FILE = "workers.json"
+STUDY_PREFIX = "motionpred-grid:"  # + the grid folder's absolute path
+LOCK_POLL_S = 0.5
+LOCK_WAIT_S = 120  # longer: the holder is a run without --storage (hours), not a worker queueing
 TRAINING_FIELDS = ("epochs", "train_stride", "batch_size", "patience", "threads")  # of a Cell
 
 GRID_KEYS = {"description", "smoke", "budget", "seeds", "losses", "variants", "extra_cells", "claims",
@@ -526,9 +532,19 @@ def select(cells: Sequence[Cell], only: str | None) -> list[Cell]:
 
 
 def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, device: str = "auto",
-             only: str | None = None, progress: bool = True, command: str = "", scale: float = 1.0) -> dict:
+             only: str | None = None, progress: bool = True, command: str = "", scale: float = 1.0,
+             storage: str | None = None, heartbeat_s: int = runner.HEARTBEAT_S,
+             finish: Callable[[dict], None] | None = None) -> dict:
     """Run (or resume) every selected cell, then the checks; returns the results JSON (see
-    `claims.check_results`). Writes nothing but the cells' folders: `write_results` writes the rest."""
+    `claims.check_results`). Writes nothing but the cells' folders; `finish(results)`, called while
+    the folder's lock is held, writes the rest (the caller's results.json and report).
+
+    storage: an Optuna RDB URL (``sqlite:///F.db``; PostgreSQL for several machines): this call is
+    one of several workers sharing the grid's cells (`runner.SharedCells`: each cell trained once,
+    a dead worker's cell taken up and resumed). The folder's lock is then held only to queue the
+    cells and, once every cell is finished, for the checks and `finish`; each worker that ends does
+    them, and the last one's results stay (the cells' records are the same for every worker; the
+    meta's trained_now, evaluated_now and invocation_wall_s are that worker's)."""
     started = time.perf_counter()
     data_dir = Path(data_dir).resolve()
     out = Path(out)
@@ -546,55 +562,107 @@ def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, de
     if not any(not c.trained for c in cells):
         raise MotionFileError(grid.path, f"no {BASELINE} variant: the report needs the baseline row", key="variants")
 
+    work = [runner_cell(c, out / "runs" / c.name, data_dir, device, train_windows) for c in cells]
+    if storage is not None:
+        runner.check_storage(storage)  # before the folder is made
     out.mkdir(parents=True, exist_ok=True)
-    with folder_lock(out):  # one grid run at a time in a folder
-        done = runner.run_cells([runner_cell(c, out / "runs" / c.name, data_dir, device, train_windows) for c in cells],
-                                data, score, cells_bar=progress)
-        records = done.records
-        trained_now = len(done.trained) + len(done.resumed)
-        evaluated_now = len(done.evaluated)
+    if storage is None:
+        with folder_lock(out):  # one grid run at a time in a folder
+            done = runner.run_cells(work, data, score, cells_bar=progress)
+            return _finish_grid(grid, cells, done, data, data_dir, out, device, train_windows, only, command,
+                                scale, started, done.trained + done.resumed, done.evaluated, None, finish)
+    with runner.waiting_for_lock(out / LOCK_NAME, out, LOCK_POLL_S, LOCK_WAIT_S):
+        study = _workers(out)
+        shared = runner.SharedCells(storage, study["study"], out, study["id"], heartbeat_s)
+        queued = shared.add(work, data)
+    log.info("%s: %d cell(s) queued by this worker in study %r", out, len(queued), study["study"])
+    mine = shared.work(data, score, _objective, progress=progress)
+    unfinished = [c.name for c in work if not (c.folder / runner.RESULT_FILE).exists()]
+    if unfinished:
+        raise MotionpredError(f"{out}: cells left unfinished (their workers died {runner.MAX_RETRIES + 1} "
+                              f"times, or one stopped on an error): {', '.join(unfinished)}; start a worker "
+                              "again to queue them again")
+    # no time limit: another worker may be re-training the determinism cell under it
+    with runner.waiting_for_lock(out / LOCK_NAME, out, LOCK_POLL_S):
+        done = runner.run_cells(work, data, score)  # every cell is finished: their records, as written
+        workers = {"storage": runner.shown_url(storage), "study": study["study"]}
+        return _finish_grid(grid, cells, done, data, data_dir, out, device, train_windows, only, command,
+                            scale, started, mine.trained + mine.resumed, mine.evaluated, workers, finish)
 
-        checks: dict = {}
-        determinism_s = 0.0
-        trained = [c for c in cells if c.trained and records[c.name].get("mae") is not None]
-        if trained:
-            done_before = [c.name for c in trained
-                           if (out / "determinism" / c.name / runner.RESULT_FILE).exists()]
-            if grid.determinism_cell in records:
-                name = grid.determinism_cell
-            elif done_before:
-                name = done_before[0]  # checked before: keep that check rather than train another cell
-            else:
-                name = min(trained, key=lambda c: (records[c.name]["wall_s"], c.name)).name
-            cell = next(c for c in cells if c.name == name)
-            again_run = runner.run_cells([runner_cell(cell, out / "determinism" / name, data_dir, device,
-                                                      train_windows)], data, score)
-            if again_run.trained or again_run.resumed:
-                log.info("determinism: trained %s again", name)
-                trained_now += 1
-            again = again_run.records[name]
-            checks["determinism"] = determinism_check(records[name], again, out / "determinism" / name)
-            determinism_s = again["wall_s"]
-        baseline = next(records[c.name] for c in cells if not c.trained)
-        checks["zero_velocity"] = zero_velocity_check(data_dir, baseline)
 
-        meta = {
-            "command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            **runner.machine_info(device), "data": str(data_dir), "data_name": data_dir.name,
-            "data_sha256": runner.file_sha256(data_dir / "meta.json"),
-            "test_windows": baseline["windows"], "fps": data.fps,
-            "grid_file": str(grid.path), "grid_sha256": grid.sha256, "grid_description": grid.description,
-            "smoke": grid.smoke, "cells": len(cells), "only": only, "protocol": grid.protocol,
-            "claim_metric": claims.claim_metric(grid.protocol, PROTOCOL_CLAIM_TABLES.get(grid.protocol)),
-            "losses": [{"name": name, "spec": spec} for name, spec in grid.losses.items()],
-            "budget": {"base_epochs": grid.epochs, "scale": scale, "epochs": scaled_epochs(grid.epochs, scale),
-                       "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads},
-            "grid_wall_s": sum(r["wall_s"] for r in records.values()) + determinism_s,
-            "trained_now": trained_now, "evaluated_now": evaluated_now,
-        }
-        results = {"format": claims.RESULTS_FORMAT, "version": claims.RESULTS_VERSION, "meta": meta,
-                   "claims_config": grid.claims, "variants": grid.variants,
-                   "cells": [records[c.name] for c in cells], "checks": checks,
-                   "ground_truth_plausibility": baseline["plausibility"]["ground_truth"]}
-        meta["invocation_wall_s"] = time.perf_counter() - started
-        return runner.plain(results)
+def _objective(record: dict) -> float | None:
+    """What a worker tells the study of a finished cell: its test MAE at the last horizon."""
+    mae = record.get("mae") or {}
+    return mae[max(mae, key=int)] if mae else None
+
+
+def _workers(out: Path) -> dict:
+    """The study the grid's workers share and the id tying it to this folder (OUT/workers.json,
+    written by the first worker; the caller holds the folder's lock)."""
+    path = out / WORKERS_FILE
+    if path.exists():
+        return read_json(path)
+    record = {"study": STUDY_PREFIX + str(out.resolve()), "id": runner.new_owner_id()}
+    runner.write_json(path, record)
+    return record
+
+
+def _finish_grid(grid: Grid, cells: list, done: runner.CellsResult, data: PreparedData, data_dir: Path,
+                 out: Path, device: str, train_windows: int, only: str | None, command: str, scale: float,
+                 started: float, trained_here: list[str], evaluated_here: list[str], workers: dict | None,
+                 finish: Callable[[dict], None] | None) -> dict:
+    """The determinism re-train, the checks and the results JSON; the caller holds the folder's lock.
+    trained_here, evaluated_here: the cells this call trained (or resumed) and evaluated."""
+    records = done.records
+    trained_now = len(trained_here)
+    evaluated_now = len(evaluated_here)
+
+    checks: dict = {}
+    determinism_s = 0.0
+    trained = [c for c in cells if c.trained and records[c.name].get("mae") is not None]
+    if trained:
+        done_before = [c.name for c in trained
+                       if (out / "determinism" / c.name / runner.RESULT_FILE).exists()]
+        if grid.determinism_cell in records:
+            name = grid.determinism_cell
+        elif done_before:
+            name = done_before[0]  # checked before: keep that check rather than train another cell
+        else:
+            name = min(trained, key=lambda c: (records[c.name]["wall_s"], c.name)).name
+        cell = next(c for c in cells if c.name == name)
+        again_run = runner.run_cells([runner_cell(cell, out / "determinism" / name, data_dir, device,
+                                                  train_windows)], data, score)
+        if again_run.trained or again_run.resumed:
+            log.info("determinism: trained %s again", name)
+            trained_now += 1
+        again = again_run.records[name]
+        checks["determinism"] = determinism_check(records[name], again, out / "determinism" / name)
+        determinism_s = again["wall_s"]
+    baseline = next(records[c.name] for c in cells if not c.trained)
+    checks["zero_velocity"] = zero_velocity_check(data_dir, baseline)
+
+    meta = {
+        "command": command, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        **runner.machine_info(device), "data": str(data_dir), "data_name": data_dir.name,
+        "data_sha256": runner.file_sha256(data_dir / "meta.json"),
+        "test_windows": baseline["windows"], "fps": data.fps,
+        "grid_file": str(grid.path), "grid_sha256": grid.sha256, "grid_description": grid.description,
+        "smoke": grid.smoke, "cells": len(cells), "only": only, "protocol": grid.protocol,
+        "claim_metric": claims.claim_metric(grid.protocol, PROTOCOL_CLAIM_TABLES.get(grid.protocol)),
+        "losses": [{"name": name, "spec": spec} for name, spec in grid.losses.items()],
+        "budget": {"base_epochs": grid.epochs, "scale": scale, "epochs": scaled_epochs(grid.epochs, scale),
+                   "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads},
+        "grid_wall_s": sum(r["wall_s"] for r in records.values()) + determinism_s,
+        "trained_now": trained_now, "evaluated_now": evaluated_now,
+    }
+    results = {"format": claims.RESULTS_FORMAT, "version": claims.RESULTS_VERSION, "meta": meta,
+               "claims_config": grid.claims, "variants": grid.variants,
+               "cells": [records[c.name] for c in cells], "checks": checks,
+               "ground_truth_plausibility": baseline["plausibility"]["ground_truth"]}
+    if workers is not None:
+        meta["workers"] = workers
+    meta["invocation_wall_s"] = time.perf_counter() - started
+    results = runner.plain(results)
+    if finish is not None:
+        finish(results)
+    return results

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -405,3 +407,39 @@ def test_only_reports_the_selected_cells(quick_run):
     assert results["checks"]["determinism"]["passed"]
     assert set(by_name(results)) == {"zero_velocity", "st_attention__mse__adam__s0", "st_attention__mse__adam__s1",
                                      "st_attention__mse__noam__s0", "st_attention__mse__noam__s1"}
+
+
+def test_two_workers_share_the_grid_and_write_the_single_process_numbers(quick_run, tmp_path):
+    """Two processes started with the same --storage share the quick grid through Optuna: every
+    cell is trained once (one metrics line per epoch), both end with status 0, and every cell's
+    scores equal the single process's."""
+    pytest.importorskip("optuna", reason="the sweep extra (optuna) is not installed: pip install -e '.[sweep]'")
+    _, argv, single, _ = quick_run
+    out = tmp_path / "shared"
+    storage = f"sqlite:///{tmp_path / 'grid.db'}"
+    data = argv[argv.index("--data") + 1]
+    command = [sys.executable, str(BENCHMARKS / "accuracy.py"), "--data", data, "--out", str(out), "--quick", "-q",
+               "--storage", storage, "--heartbeat", "2"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    workers = [subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True) for _ in range(2)]
+    outputs = [w.communicate(timeout=600)[0] for w in workers]
+    assert [w.returncode for w in workers] == [0, 0], outputs
+    results = json.loads((out / "results.json").read_text())
+    assert results["meta"]["workers"]["study"].startswith("motionpred-grid:")
+    for cell in results["cells"]:
+        reference = json.loads((single / "runs" / cell["name"] / "result.json").read_text())
+        assert cell["mae"] == reference["mae"], cell["name"]
+        assert cell["per_action"] == reference["per_action"], cell["name"]
+        if cell.get("epochs"):
+            lines = (out / "runs" / cell["name"] / "metrics.jsonl").read_text().splitlines()
+            assert len(lines) == cell["epochs"], cell["name"]  # trained once, by one worker
+    trained = sum(int(re.search(r"(\d+) trained or resumed now", o).group(1)) for o in outputs)
+    assert trained >= len([c for c in results["cells"] if c.get("epochs")])  # the cells, between them
+
+
+def test_heartbeat_needs_a_storage(tiny_prepared, tmp_path, capsys):
+    assert load_script().main(["--data", str(tiny_prepared), "--out", str(tmp_path / "o"), "--quick",
+                               "--heartbeat", "5"]) == 2
+    assert "--heartbeat: needs --storage" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
