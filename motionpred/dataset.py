@@ -7,7 +7,8 @@ A prepared folder holds
                         evaluation windows, normalisation and kinematic statistics of the training
                         split, and provenance (each source with its sha256, each skipped file)
 It is written into a temporary folder and renamed into place, so a killed prepare never leaves a
-folder that looks complete, and the same inputs give byte-identical output.
+folder that looks complete (the next prepare of the same folder removes what it left beside it),
+and the same inputs give byte-identical output.
 
 Memory: `prepare` streams, so AMASS-size data (tens of hours) fits in bounded memory. Each file is
 read, resampled and appended to ``rotations.npy`` / ``translations.npy`` in a temporary folder
@@ -29,6 +30,7 @@ which the first src_len + tgt_len are used).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -755,6 +757,22 @@ def _summary_rows(clip_meta: list[dict], train_windows: list[int], eval_windows:
     return sorted(rows.values(), key=lambda r: (order[r["split"]], r["action"]))
 
 
+def remove_stale_staging(target: Path) -> list[str]:
+    """Delete the staging folders (``.NAME.RANDOM.tmp`` beside `target`) that a killed prepare of
+    `target` left; returns their names. Only while holding `target`'s lock (`sibling_lock`): then no
+    live prepare of `target` is using them. Other folders' stagings are left alone."""
+    pattern = re.compile(rf"^\.{re.escape(target.name)}\.[A-Za-z0-9_]{{8}}\.tmp$")
+    removed = []
+    for entry in target.parent.iterdir():
+        if pattern.match(entry.name) and entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry.name)
+    if removed:
+        log.info("%s: removed %d staging folder(s) left by an interrupted prepare: %s", target, len(removed),
+                 ", ".join(sorted(removed)))
+    return removed
+
+
 def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: PrepareConfig | None = None,
             *, progress: bool = True, overwrite: bool = False) -> PrepareSummary:
     """Read, resample, split, window and summarise mocap files into the prepared folder `out`.
@@ -783,6 +801,7 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
     staging: Path | None = None  # the arrays being written, beside `out` (the same file system)
     rotations: _GrowingNpy | None = None
     translations: _GrowingNpy | None = None
+    held = contextlib.ExitStack()  # out's lock, from the first file read to the end
     try:
         skeleton: Skeleton | None = None
         skipped: list[dict] = []
@@ -824,6 +843,8 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
             if staging is None:
                 make_parent_folder(out)
                 target = out.resolve()  # a link to a folder: the folder it names is written
+                held.enter_context(sibling_lock(out))  # one prepare at a time writes `out`
+                remove_stale_staging(target)
                 staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
                 rotations = _GrowingNpy(staging / "rotations.npy", aa.shape[1:])
                 translations = _GrowingNpy(staging / "translations.npy", (3,))
@@ -888,14 +909,14 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
         arrays = {"rotations.npy": rotations.path}
         if has_translation:
             arrays["translations.npy"] = translations.path
-        with sibling_lock(out):  # one prepare at a time writes `out`
-            _write_prepared(out, output_mode(out, sources, overwrite), arrays, meta)
+        _write_prepared(out, output_mode(out, sources, overwrite), arrays, meta)  # under out's lock
     finally:
         for array in (rotations, translations):
             if array is not None:
                 array.discard()  # closes the file; after the move into `out` there is nothing to remove
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
+        held.close()
     data = PreparedData(out)  # reads meta.json back: the folder is complete and readable
     rows = _summary_rows(data.clips, train_windows, data.meta["eval_windows"])
     return PrepareSummary(out=out, rows=rows, dropped_windows=total_train - kept_train, skipped=skipped)

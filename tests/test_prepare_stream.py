@@ -210,6 +210,33 @@ def test_no_staging_folder_is_left_behind(amass_folder, tmp_path):
                                                                    "translations.npy"]
 
 
+def test_a_killed_prepares_staging_is_removed_by_the_next_and_no_other(amass_folder, tmp_path):
+    """A prepare killed mid-way leaves its staging folder (``.out.RANDOM.tmp``) beside the output;
+    the next prepare of that output removes it under the output's lock. Another output's staging,
+    and a file of the user's with a similar name, are left alone."""
+    stale = tmp_path / ".out.k1ll3d_x.tmp"
+    (stale / "rotations.npy").parent.mkdir()
+    (stale / "rotations.npy").write_bytes(b"half-written")
+    other = tmp_path / ".other.k1ll3d_x.tmp"
+    other.mkdir()
+    users = tmp_path / ".out.notes.tmp"
+    users.write_text("mine")
+    prepare([amass_folder], tmp_path / "out", progress=False)
+    assert not stale.exists()
+    assert other.is_dir() and users.read_text() == "mine"
+
+
+def test_a_second_prepare_of_the_same_output_is_refused_while_one_runs(amass_folder, tmp_path):
+    from motionpred._io import sibling_lock
+    from motionpred.errors import MotionpredError
+
+    with sibling_lock(tmp_path / "out"):  # another prepare of it, running
+        with pytest.raises(MotionpredError, match="out"):
+            prepare([amass_folder], tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # it staged nothing
+
+
 # ----------------------------------------------------------------------------------------------
 # memory
 
