@@ -46,7 +46,7 @@ class Config:
     # a learnt linear map from the observed frames (as offsets from the last) to the predicted
     # ones, one weight per (predicted, observed) frame pair shared by every feature, added to the
     # network's output; zero at the start. Not in LTD. Off by default: on cmu-li it lowered the
-    # short horizons' error and raised the long ones' (docs/standard.md, "Tried")
+    # short horizons' error and raised the long ones' (docs/benchmarks.md, "The GCN on cmu-li")
     linear_skip: bool = False
 
     def __post_init__(self) -> None:
