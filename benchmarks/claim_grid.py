@@ -571,6 +571,7 @@ def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, de
             done = runner.run_cells(work, data, score, cells_bar=progress)
             return _finish_grid(grid, cells, done, data, data_dir, out, device, train_windows, only, command,
                                 scale, started, done.trained + done.resumed, done.evaluated, None, finish)
+    (out / "runs").mkdir(exist_ok=True)  # each cell's lock is a file beside its folder
     with runner.waiting_for_lock(out / LOCK_NAME, out, LOCK_POLL_S, LOCK_WAIT_S):
         study = _workers(out)
         shared = runner.SharedCells(storage, study["study"], out, study["id"], heartbeat_s)

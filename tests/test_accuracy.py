@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import re
 import subprocess
 import sys
@@ -420,9 +419,9 @@ def test_two_workers_share_the_grid_and_write_the_single_process_numbers(quick_r
     data = argv[argv.index("--data") + 1]
     command = [sys.executable, str(BENCHMARKS / "accuracy.py"), "--data", data, "--out", str(out), "--quick", "-q",
                "--storage", storage, "--heartbeat", "2"]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    workers = [subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                text=True) for _ in range(2)]
+    # the workers keep the single process's torch threads: another thread count sums in another order
+    workers = [subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+               for _ in range(2)]
     outputs = [w.communicate(timeout=600)[0] for w in workers]
     assert [w.returncode for w in workers] == [0, 0], outputs
     results = json.loads((out / "results.json").read_text())
