@@ -592,8 +592,9 @@ def run_grid(grid: Grid, data_dir: str | os.PathLike, out: str | os.PathLike, de
 
 
 def _objective(record: dict) -> float | None:
-    """What a worker tells the study of a finished cell: its test MAE at the last horizon."""
-    mae = record.get("mae") or {}
+    """What a worker tells the study of a finished cell: its validation MAE at the last horizon
+    (the baseline's is `val_mae`), as a sweep's workers do; never a test number."""
+    mae = record.get("best_val_mae") or record.get("val_mae") or {}
     return mae[max(mae, key=int)] if mae else None
 
 
