@@ -30,8 +30,9 @@ test windows, the mean over actions, at the tables' ms labels), and the claims u
 a grid run on a standard benchmark should be judged by how the field scores that benchmark, and
 one metric for all claims of a report keeps them comparable. The fairmotion MAE of those cells
 stays in results.json. Checkpoints are chosen, and "did the model learn" is judged, on
-validation MAE in both cases (the training loop's metric; `claims.VERDICT_RULES`): the zero-velocity
-cell records its own validation MAE (``val_mae``) for that.
+validation MAE in both cases (the training loop's metric: the mean over the validation actions
+that have test windows, `evaluate.scored_actions`; `claims.VERDICT_RULES`): the zero-velocity
+cell records its own validation MAE (``val_mae``), by the same rule, for that.
 
 Every cell is a `motionpred.runner` cell trained into ``OUT/runs/<variant>__<loss>__<optim>__s<seed>/``
 and scored with its ``best.pt`` on the test split; the runner's rule decides what is reused,
@@ -65,7 +66,7 @@ from motionpred._io import LOCK_NAME, folder_lock
 from motionpred.config import Config, OptimConfig
 from motionpred.dataset import PreparedData, WindowDataset
 from motionpred.errors import MotionFileError, MotionpredError
-from motionpred.evaluate import evaluate, evaluate_protocol, validation_mae
+from motionpred.evaluate import evaluate, evaluate_protocol, validation_mae_scored
 from motionpred.runner import read_json
 from motionpred.train import OPTIMIZERS, choose_device
 
@@ -450,13 +451,14 @@ def runner_cell(cell: Cell, folder: Path, data_dir: Path, device: str, train_win
 def score(predictor, data: PreparedData) -> dict:
     """The test split's report: overall and per action (MAE, geodesic, MPJPE, plausibility); on a
     protocol folder also its claim table (`protocol_metric`); for the baseline its validation MAE
-    (`val_mae`, on the windows the trained cells' best_val_mae is measured on)."""
+    (`val_mae`, on the windows and by the rule the trained cells' best_val_mae is measured)."""
     report = evaluate(predictor, data, "test")
     keys = ("windows", "mae", "geodesic", "mpjpe", "plausibility")
     out = {**{k: report[k] for k in keys},
            "per_action": {a: {k: r[k] for k in keys} for a, r in report["per_action"].items()}}
     if predictor.name == BASELINE:
-        out["val_mae"] = validation_mae(predictor, WindowDataset(data, "validation"), data)
+        overall, scored = validation_mae_scored(predictor, WindowDataset(data, "validation"), data)
+        out["val_mae"] = overall if scored is None else scored  # as train() chooses the cells' checkpoints
     if data.protocol:
         out["protocol_metric"] = protocol_score(predictor, data)
     return out

@@ -58,21 +58,35 @@ NEGLIGIBLE_PCT = 1.0
 # Claim 4 compares epoch-to-epoch jitter of the validation loss: under 10 % is no difference.
 STEADINESS_MARGIN_PCT = 10.0
 MAE_DIGITS = 3
-# The rules, fixed before the cells run; `render` prints them verbatim.
-VERDICT_RULES = (
-    f"Each claim's effect is oriented so that positive means \"as the paper claims\" and is judged by its "
-    f"{CONFIDENCE:.0%} interval: **{REPRODUCED}** if the whole interval is above 0; **{NOT_REPRODUCED}** if "
-    f"the whole interval is below the claim's margin (half the paper's size where it gives one: "
-    f"{PAPER_OUTLIER_GAIN_PCT * ABOUT_SHARE:g} % for the outlier loss, {PAPER_ATTENTION_GAIN_PCT * ABOUT_SHARE:g} "
-    f"% for the attention model; {NEGLIGIBLE_PCT:g} % of MAE where it gives none; "
-    f"{STEADINESS_MARGIN_PCT:g} % of the validation-loss jitter for the optimizer); **{INCONCLUSIVE}** "
-    f"otherwise. A claim judged at several horizons is {REPRODUCED} only if it is at every one, and "
-    f"{NOT_REPRODUCED} as soon as it is not at one. **{NO_VERDICT}**: a claim whose comparison includes a run "
-    f"(any seed of any model, loss and optimizer the verdict rests on) whose best validation MAE at the "
-    f"last horizon is not below zero-velocity's on the same validation windows gets no verdict, and the "
-    f"report names that run. The verdicts say what this grid found on the CMU data at its budget; "
-    f"they do not say whether the paper's claims hold on its data (AMASS) or at its budget."
-)
+# How a run's validation MAE averages its windows, by results version: version 3 (the grid run at
+# 860dbeb) over all windows; version 4 over the validation actions that have test windows.
+VALIDATION_AVERAGE = {
+    3: "",
+    4: " (the mean over the validation actions that have test windows, each action weighted equally as the "
+       "test tables weight them)",
+}
+
+
+def verdict_rules(version: int) -> str:
+    """The rules of a results version, fixed before its cells ran; `render` prints them verbatim."""
+    return (
+        f"Each claim's effect is oriented so that positive means \"as the paper claims\" and is judged by its "
+        f"{CONFIDENCE:.0%} interval: **{REPRODUCED}** if the whole interval is above 0; **{NOT_REPRODUCED}** if "
+        f"the whole interval is below the claim's margin (half the paper's size where it gives one: "
+        f"{PAPER_OUTLIER_GAIN_PCT * ABOUT_SHARE:g} % for the outlier loss, {PAPER_ATTENTION_GAIN_PCT * ABOUT_SHARE:g} "
+        f"% for the attention model; {NEGLIGIBLE_PCT:g} % of MAE where it gives none; "
+        f"{STEADINESS_MARGIN_PCT:g} % of the validation-loss jitter for the optimizer); **{INCONCLUSIVE}** "
+        f"otherwise. A claim judged at several horizons is {REPRODUCED} only if it is at every one, and "
+        f"{NOT_REPRODUCED} as soon as it is not at one. **{NO_VERDICT}**: a claim whose comparison includes a run "
+        f"(any seed of any model, loss and optimizer the verdict rests on) whose best validation MAE at the "
+        f"last horizon{VALIDATION_AVERAGE[version]} is not below zero-velocity's on the same validation windows "
+        f"gets no verdict, and the report names that run. The verdicts say what this grid found on the CMU data "
+        f"at its budget; "
+        f"they do not say whether the paper's claims hold on its data (AMASS) or at its budget."
+    )
+
+
+VERDICT_RULES = verdict_rules(4)  # the rules of the grids run now
 
 # ----------------------------------------------------------------------------------------------
 # statistics
@@ -646,7 +660,9 @@ def _label(g: dict) -> list[str]:
 
 REPORT_TITLE = "# Accuracy of models and kinematic losses on "  # how every report begins
 RESULTS_FORMAT = "motionpred-accuracy-grid"
-RESULTS_VERSION = 3  # 3: meta.protocol and meta.claim_metric, the baseline's val_mae, claim settings
+RESULTS_VERSION = 4  # 3: meta.protocol and meta.claim_metric, the baseline's val_mae, claim settings;
+# 4: validation MAE averaged over the scored actions (VALIDATION_AVERAGE)
+READABLE_VERSIONS = (3, 4)
 RESULTS_KEYS = ("format", "version", "meta", "claims_config", "variants", "cells", "checks",
                 "ground_truth_plausibility")
 META_KEYS = ("command", "date", "machine", "versions", "data", "data_name", "data_sha256", "test_windows", "fps",
@@ -673,9 +689,9 @@ def check_results(results: dict) -> None:
             raise ValueError(f"results {where}: missing key(s) {', '.join(missing)}")
 
     need(results, RESULTS_KEYS, "root")
-    if (results["format"], results["version"]) != (RESULTS_FORMAT, RESULTS_VERSION):
+    if results["format"] != RESULTS_FORMAT or results["version"] not in READABLE_VERSIONS:
         raise ValueError(f"results: format {results['format']!r} version {results['version']!r}, expected "
-                         f"{RESULTS_FORMAT!r} version {RESULTS_VERSION}")
+                         f"{RESULTS_FORMAT!r} version {' or '.join(map(str, READABLE_VERSIONS))}")
     need(results["meta"], META_KEYS, "meta")
     if not isinstance(results["cells"], list):
         raise ValueError("results cells: expected a list of cell records in the grid's order")
@@ -707,7 +723,7 @@ def render(results: dict) -> str:
                 f"{', '.join(agg['failed'])}", ""]
     if not agg["groups"]:
         return "\n".join(out) + "\n"
-    out += _claims_section(agg)
+    out += _claims_section(agg, results["version"])
     out += _learned_section(agg)
     out += _mae_section(agg, horizons)
     out += _per_action_section(agg, horizons)
@@ -748,7 +764,8 @@ def _header(meta: dict, results: dict, agg: dict) -> list[str]:
         f"{meta['grid_description']}",
         f"- budget: {b['epochs']} epoch(s) per run ({b['base_epochs']} in the grid × scale {b['scale']:g}), "
         f"training windows every {b['train_stride']} frames ({b['train_windows']} windows per epoch); "
-        f"best.pt (best validation MAE at the last horizon) is evaluated on the test split"
+        f"best.pt (best validation MAE at the last horizon{VALIDATION_AVERAGE[results['version']]}) is evaluated "
+        f"on the test split"
         + ("" if agg.get("zero_velocity_val") is None else
            f"; zero-velocity's validation MAE: " + ", ".join(
                f"{_num(v)} at frame {h}" for h, v in sorted(agg["zero_velocity_val"].items(), key=lambda x: int(x[0])))),
@@ -765,12 +782,12 @@ def _setting(c: dict) -> str:
     return "" if c.get("setting") is None else f"{c['setting']}: "
 
 
-def _claims_section(agg: dict) -> list[str]:
+def _claims_section(agg: dict, version: int) -> list[str]:
     named = any(c.get("setting") is not None for c in agg["claims"])
     head = (["setting"] if named else []) + ["#", "claim", "verdict", "evidence"]
     rows = [([c["setting"]] if named else []) + [c["number"], c["title"], f"**{c['verdict']}**", c["summary"]]
             for c in agg["claims"]]
-    out = ["## The paper's claims, checked", "", f"Verdict rules (fixed before the cells ran): {VERDICT_RULES}", "",
+    out = ["## The paper's claims, checked", "", f"Verdict rules (fixed before the cells ran): {verdict_rules(version)}", "",
            markdown_table(head, rows), ""]
     n_values = sorted({n for c in agg["claims"] for l in c["lines"]
                        for n in (l["n"] if isinstance(l["n"], list) else [l["n"]])})

@@ -206,23 +206,36 @@ def evaluate(predictor: Predictor, data: PreparedData, split: str = "test", hori
     return report
 
 
+def scored_actions(dset: WindowDataset, data: PreparedData) -> list[str]:
+    """The validation actions the test tables score, in order: in a protocol folder those with test
+    files (the protocol's record of what is missing); elsewhere those the folder's test split has.
+    Validation windows are spread unevenly over actions (cmu-li's tails are 81 % basketball_signal
+    and directing_traffic, cmu60's held-out files 88 %, and neither action has a test file), so
+    the checkpoint is chosen on the mean over these actions, as the tables average actions."""
+    actions = set(dset.actions())
+    if data.protocol:
+        unscored = set(data.protocol.get("missing", {}).get("test", []))
+    else:
+        unscored = actions - set(WindowDataset(data, "test").actions())
+    return sorted(actions - unscored)
+
+
 def validation_mpjpe(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int = 256,
                      bf16: bool = False) -> dict[str, float]:
     """A position model's per-frame error on a dataset of positions (mm, mean over its joints
     and windows): at the default horizons, "mean" over all predicted frames and windows, and, in
-    a protocol folder, "scored_mean": the mean over the actions the protocol's tables score (those
-    with test files) of each action's mean, as the tables average actions. Used every epoch; the
-    protocol's filled, all-joint MPJPE is `evaluate_protocol`'s."""
+    a protocol folder, "scored_mean": the mean over the `scored_actions` of each action's mean,
+    as the tables average actions. Used every epoch; the protocol's filled, all-joint MPJPE is
+    `evaluate_protocol`'s."""
     p = run_model(predictor, dset, batch_size, bf16=bf16)
     errors = metrics.mpjpe_per_frame(p.pred, p.tgt)
     per_frame = errors.mean  # (T,)
     out = {str(h): float(per_frame[h - 1]) for h in default_horizons(p.pred.shape[1])}
     out["mean"] = float(per_frame.mean())
     if data.protocol:
-        unscored = set(data.protocol.get("missing", {}).get("test", []))
         actions = np.asarray(dset.actions())
         per_window = errors.per_window.mean(axis=1)  # (N,)
-        means = [per_window[actions == a].mean() for a in sorted(set(actions) - unscored)]
+        means = [per_window[actions == a].mean() for a in scored_actions(dset, data)]
         if means:
             out["scored_mean"] = float(np.mean(means))
     return out
@@ -230,9 +243,26 @@ def validation_mpjpe(predictor: Predictor, dset: WindowDataset, data: PreparedDa
 
 def validation_mae(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int = 256,
                    bf16: bool = False) -> dict[str, float]:
-    """MAE at the default horizons on a dataset (used every epoch during training)."""
+    """MAE at the default horizons on a dataset, over all its windows."""
+    return validation_mae_scored(predictor, dset, data, batch_size, bf16)[0]
+
+
+def validation_mae_scored(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int = 256,
+                          bf16: bool = False) -> tuple[dict[str, float], dict[str, float] | None]:
+    """MAE at the default horizons over all windows, and the mean over the `scored_actions` of
+    each action's MAE (None when the split names no scored action). Used every epoch: an angle
+    model's checkpoint is chosen on the second at the last horizon."""
     p = run_model(predictor, dset, batch_size, bf16=bf16)
-    return score(p, data, joints=default_joints(data), mae_only=True)["mae"]
+    joints = default_joints(data)
+    horizons = default_horizons(p.pred.shape[1])
+    pred_r, tgt_r = _rotmat(p.pred), _rotmat(p.tgt)
+    overall = {str(h): v for h, v in metrics.euler_mae(pred_r, tgt_r, horizons, joints).items()}
+    actions = np.asarray(p.actions)
+    scored = scored_actions(dset, data)
+    if not scored:
+        return overall, None
+    per_action = [metrics.euler_mae(pred_r[actions == a], tgt_r[actions == a], horizons, joints) for a in scored]
+    return overall, {str(h): float(np.mean([m[h] for m in per_action])) for h in horizons}
 
 
 # ----------------------------------------------------------------------------------------------

@@ -41,7 +41,8 @@ from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import OPTIMIZERS, Config, check_device
 from motionpred.dataset import EpochBatches, PreparedData, WindowDataset
 from motionpred.errors import MotionpredError
-from motionpred.evaluate import default_horizons, validation_mae, validation_mpjpe, zero_velocity_predictor
+from motionpred.evaluate import (default_horizons, scored_actions, validation_mae_scored, validation_mpjpe,
+                                 zero_velocity_predictor)
 from motionpred.losses import MotionLoss, loss_spec
 from motionpred.predict import Predictor
 
@@ -136,6 +137,7 @@ class TrainResult:
     baseline_mae: dict | None = None  # zero-velocity's validation MAE on the same windows
     metric: str = "MAE"  # what best_mae and baseline_mae hold: "MAE" (rad) or "MPJPE" (mm, xyz models)
     score_key: str = ""  # the entry of best_mae that chose the checkpoint
+    actions: Sequence[str] = ()  # the validation actions an angle model's best_mae and baseline_mae average
 
 
 def _rng_state() -> dict:
@@ -355,15 +357,15 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
     horizons = default_horizons(data.tgt_len)
-    # the checkpoint is chosen on: MAE at the last horizon; for position models the MPJPE over all
-    # frames, in a protocol folder averaged over the scored actions as the tables are (cmu-li's
-    # validation tails are 81 % basketball_signal and directing_traffic, which have no test file)
-    val_key, score_key = ("val_mpjpe", "mean") if positions else ("val_mae", str(horizons[-1]))
-    if positions and data.protocol and len(val_set):
-        scored = set(val_set.actions()) - set(data.protocol.get("missing", {}).get("test", []))
-        if scored:
-            score_key = "scored_mean"
-    validate = validation_mpjpe if positions else validation_mae
+    # the checkpoint is chosen on the error averaged over the validation actions the test tables
+    # score (evaluate.scored_actions: the windows are spread unevenly over actions), where the
+    # folder names any: an angle model's MAE at the last horizon ("val_mae_scored"; "val_mae" is
+    # over all windows), a position model's MPJPE over all frames (in a protocol folder)
+    scored = bool(len(val_set)) and bool(scored_actions(val_set, data))
+    val_key, score_key = ("val_mpjpe", "mean") if positions else \
+        ("val_mae_scored" if scored else "val_mae", str(horizons[-1]))
+    if positions and data.protocol and scored:
+        score_key = "scored_mean"
     # history: the metrics.jsonl records, kept in the checkpoint so the two always agree
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": None, "bad_epochs": 0, "history": []}
     if ckpt is not None:
@@ -512,7 +514,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
             if len(val_set):
                 record["val_loss"] = _validation_loss(predictor, loss_fn, val_set, rep, num_joints,
                                                       t.eval_batch_size, t.bf16)
-                record[val_key] = validate(predictor, val_set, data, t.eval_batch_size, bf16=t.bf16)
+                record.update(_validation_metrics(predictor, val_set, data, t.eval_batch_size, t.bf16))
                 score_now = record[val_key][score_key]
             else:
                 score_now = record["train_loss"]
@@ -548,11 +550,22 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
         distributed.stop(world)
     best = state["best"]
     # doing nothing (repeating the last observed frame) on the same windows: the bar a model must clear
-    baseline = validate(zero_velocity_predictor(data, rep), val_set, data, t.eval_batch_size) \
+    baseline = _validation_metrics(zero_velocity_predictor(data, rep), val_set, data, t.eval_batch_size)[val_key] \
         if len(val_set) and world.main else None
     return TrainResult(run=run, epochs=state["epoch"], best_mae=best["val_mae"] if best else None,
                        stopped=stopped, windows_per_s=throughput, baseline_mae=baseline,
-                       metric="MPJPE" if positions else "MAE", score_key=score_key)
+                       metric="MPJPE" if positions else "MAE", score_key=score_key,
+                       actions=scored_actions(val_set, data) if val_key == "val_mae_scored" else [])
+
+
+def _validation_metrics(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int,
+                        bf16: bool = False) -> dict:
+    """An epoch's validation entries of metrics.jsonl: "val_mpjpe" for a position model; "val_mae"
+    (all windows) and, where the folder names scored actions, "val_mae_scored" for an angle model."""
+    if predictor.representation == representations.POSITIONS:
+        return {"val_mpjpe": validation_mpjpe(predictor, dset, data, batch_size, bf16=bf16)}
+    overall, scored = validation_mae_scored(predictor, dset, data, batch_size, bf16=bf16)
+    return {"val_mae": overall, **({"val_mae_scored": scored} if scored is not None else {})}
 
 
 @torch.no_grad()

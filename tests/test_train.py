@@ -268,3 +268,45 @@ def test_window_datasets_pickle_as_their_folder(tiny_prepared):
     positions = np.arange(min(5, len(windows)))
     for x, y in zip(windows.batch(positions), again.batch(positions)):
         assert torch.equal(x, y)
+
+
+def test_checkpoints_are_chosen_on_the_mean_over_the_validation_actions_with_test_windows(tmp_path):
+    """A validation split spread unevenly over actions, one of them without test files (as cmu60's
+    held-out files are 88 % basketball_signal and directing_traffic): the score that chooses
+    best.pt, and zero-velocity's beside it, is each scored action's MAE averaged, not the window
+    mean; evaluate's per-action numbers agree."""
+    from synthetic import write_expmap
+
+    from motionpred.dataset import PrepareConfig, PreparedData, WindowDataset, prepare
+    from motionpred.evaluate import evaluate, scored_actions, validation_mae_scored, zero_velocity_predictor
+
+    src = tmp_path / "src"
+    for name, frames, seeds in (("walking", 200, (1, 2)), ("running", 200, (3, 4)), ("jumping", 900, (5, 6))):
+        for i, seed in enumerate(seeds, start=1):
+            write_expmap(src / "train" / name / f"{name}_{i}.txt", frames, seed=seed)
+    for name, seed in (("walking", 7), ("running", 8)):
+        write_expmap(src / "test" / name / f"{name}_1.txt", 200, seed=seed)
+    data = PreparedData(prepare([src], tmp_path / "prepared", PrepareConfig(src_len=20, tgt_len=8, eval_stride=10),
+                                progress=False).out)
+    val = WindowDataset(data, "validation")
+    assert set(val.actions()) == {"walking", "running", "jumping"} and val.actions().count("jumping") > len(val) / 2
+    assert scored_actions(val, data) == ["running", "walking"]
+
+    zero = zero_velocity_predictor(data)
+    overall, scored = validation_mae_scored(zero, val, data)
+    report = evaluate(zero, data, split="validation")
+    for h in overall:
+        assert overall[h] == pytest.approx(report["mae"][h], rel=1e-9)
+        assert scored[h] == pytest.approx(np.mean([report["per_action"][a]["mae"][h] for a in ("running", "walking")]),
+                                          rel=1e-9)
+        assert scored[h] != pytest.approx(overall[h], rel=1e-3)
+
+    cfg = Config.from_dict({"data": {"path": str(data.root)}, "model": {"name": "mlp"},
+                            "train": {"epochs": 3, "batch_size": 16, "tensorboard": False}})
+    result = train(cfg, tmp_path / "run", progress=False)
+    history = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    last = str(max(int(h) for h in overall))
+    best = min(history, key=lambda r: r["val_mae_scored"][last])
+    assert result.best_mae == best["val_mae_scored"] and result.score_key == last
+    assert result.actions == ["running", "walking"]
+    assert result.baseline_mae == pytest.approx(scored)
