@@ -12,7 +12,8 @@ axis is a cell of `motionpred.runner`: trained from the same base config into
                    each written when that step has finished;
 - ``baseline.json`` zero-velocity's scores on the same splits;
 - ``summary.csv``, ``summary.md``, ``summary.json``: one row per finished combination, sorted by
-  validation MAE at the last horizon (24 frames on the benchmark), best first;
+  validation MAE at the last horizon (24 frames on the benchmark; averaged over the validation
+  actions that have test windows, the rule that chose each ``best.pt``), best first;
 - ``sweep.png``    the metric against each swept value (`plots.plot_sweep`).
 
 Resumable under the runner's one rule: a finished combination is reused, one killed during
@@ -59,7 +60,6 @@ SWEEP_FILE = "sweep.json"
 BASELINE_FILE = "baseline.json"
 SUMMARY_STEM = "summary"
 PLOT_FILE = "sweep.png"
-EVAL_SPLITS = ("validation", "test")
 METRICS = {"validation": "val_mae", "test": "test_mae"}
 # key prefixes left out of slugs: "model.hidden" reads as "hidden"
 SLUG_DROP_PREFIXES = ("model.params.", "model.")
@@ -191,15 +191,18 @@ def _start(out: Path, base: Config, axes: Sequence[GridAxis], workers: bool = Fa
 
 
 def _scores(predictor, data: PreparedData, batch_size: int) -> dict:
-    """MAE at the default horizons on each evaluation split that has windows."""
-    from motionpred.evaluate import default_joints, run_model, score
+    """MAE at the default horizons on each evaluation split that has windows: on validation by the
+    rule that chose the checkpoint (the mean over `evaluate.scored_actions` where the folder names
+    any), on test over all windows, as `motionpred evaluate` reports it."""
+    from motionpred.evaluate import validation_mae, validation_mae_scored
 
     out = {}
-    for split in EVAL_SPLITS:
-        dset = WindowDataset(data, split)
-        if len(dset):
-            p = run_model(predictor, dset, batch_size)
-            out[METRICS[split]] = score(p, data, joints=default_joints(data), mae_only=True)["mae"]
+    val, test = WindowDataset(data, "validation"), WindowDataset(data, "test")
+    if len(val):
+        overall, scored = validation_mae_scored(predictor, val, data, batch_size)
+        out[METRICS["validation"]] = overall if scored is None else scored
+    if len(test):
+        out[METRICS["test"]] = validation_mae(predictor, test, data, batch_size)
     return out
 
 
@@ -272,7 +275,8 @@ def write_summary(out: Path, keys: Sequence[str], rows: Sequence[dict], baseline
     horizon = last_horizon(rows)
     text = [f"# Sweep: {out.name}", "",
             f"{len(rows)} combinations, sorted by validation MAE@{horizon} (fairmotion's Euler MAE, "
-            "radians, cumulative over frames), best first.", "",
+            "radians, cumulative over frames; on validation the mean over the actions that have test windows, "
+            "as the checkpoints were chosen), best first.", "",
             format_table(flat, columns), ""]
     if baseline:
         parts = [f"{m} {baseline[m][horizon]:.4g}" for m in METRICS.values()

@@ -6,6 +6,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -138,3 +139,20 @@ def test_an_interrupted_sweep_ends_with_the_numbers_of_an_uninterrupted_one(tiny
     assert scores(resumed.rows) == scores(whole.rows)
     record = json.loads((tmp_path / "cut" / "num_blocks-2" / "result.json").read_text())
     assert record["resumed"] and record["git"].keys() == {"commit", "dirty"}
+
+
+def test_the_sweep_ranks_on_the_validation_score_that_chose_the_checkpoints(tiny_prepared):
+    """The summary's validation MAE is train()'s selection score (the mean over the validation
+    actions that have test windows), its test MAE evaluate's over all windows."""
+    from motionpred.dataset import PreparedData, WindowDataset
+    from motionpred.evaluate import evaluate, scored_actions, zero_velocity_predictor
+
+    data = PreparedData(tiny_prepared)
+    zero = zero_velocity_predictor(data)
+    scores = sweep._scores(zero, data, 64)
+    actions = scored_actions(WindowDataset(data, "validation"), data)
+    val, test = evaluate(zero, data, split="validation"), evaluate(zero, data, split="test")
+    assert len(actions) == 2
+    for h, v in scores["val_mae"].items():
+        assert v == pytest.approx(np.mean([val["per_action"][a]["mae"][h] for a in actions]), rel=1e-9)
+        assert scores["test_mae"][h] == pytest.approx(test["mae"][h], rel=1e-9)
