@@ -122,7 +122,7 @@ def _selected_on(history: list[dict]) -> str:
     last = history[-1]
     if "val_mpjpe" in last:
         return "scored_mean" if "scored_mean" in last["val_mpjpe"] else "mean"
-    return "mae at the last horizon"
+    return "mae at the last horizon" + (", mean over the scored actions" if "val_mae_scored" in last else "")
 
 
 def compare(report: dict) -> dict | None:
@@ -199,7 +199,8 @@ def markdown(result: dict) -> str:
              "40 frames later in each file: the predicted frames are PGBIG's from frame 50 on.",
              f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}; "
              "a position model's on the mean over the scored actions, an angle model's on the MAE at the last "
-             "horizon), or the last one of the run (rows marked `(last epoch)`). "
+             "horizon, averaged over the scored actions in runs trained since 4b85da2; each model's section names "
+             "the number), or the last one of the run (rows marked `(last epoch)`). "
              "The reference CMU scripts define no validation split; which epoch PGBIG's released numbers come from "
              "could not be checked here.", ""]
     lines += summary(result)
