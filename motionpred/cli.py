@@ -230,7 +230,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     best = result.best_mae
     print(f"run: {result.run}   epochs: {result.epochs}   stopped: {result.stopped}   "
           f"last epoch: {result.windows_per_s:.0f} windows/s")
-    title = f"best validation {result.metric}" + (f" (mean over {len(result.actions)} actions)" if result.actions else "") + ":"
+    over = f" (mean over {len(result.actions)} actions)" if result.actions else ""
+    title = f"best validation {result.metric}{over}:"
     if best:
         print(f"{title} " + "  ".join(f"@{h}: {v:.4f}" for h, v in best.items()))
     if best and result.baseline_mae:
