@@ -118,28 +118,40 @@ class Predictions:
     pred: np.ndarray  # (N, T, J, 3) predicted
     tgt: np.ndarray  # (N, T, J, 3) ground truth
     actions: list[str]  # (N,)
+    loss: float | None = None  # the mean over windows of run_model's loss_fn, when it was given one
 
 
 def run_model(predictor: Predictor, dset: WindowDataset, batch_size: int = 256, progress: bool = False,
-              bf16: bool = False) -> Predictions:
-    """Predict every window of a dataset (in order)."""
+              bf16: bool = False, loss_fn=None) -> Predictions:
+    """Predict every window of a dataset (in order). With `loss_fn` (a `losses.MotionLoss`), also
+    its mean over the windows, from the same forward pass (training's validation needs both)."""
     if predictor.src_len != dset.src_len or predictor.tgt_len != dset.tgt_len:
         raise MotionpredError(f"the model maps {predictor.src_len} -> {predictor.tgt_len} frames, the data "
                               f"has windows of {dset.src_len} -> {dset.tgt_len}")
     srcs, preds, tgts = [], [], []
-    num_joints = predictor.num_joints
+    num_joints, rep = predictor.num_joints, predictor.representation
+    loss_sum = 0.0
     batches = range(0, len(dset), batch_size)
     for start in tqdm(batches, desc="evaluate", unit="batch", disable=not progress, leave=False):
         src, tgt = dset.batch(np.arange(start, min(start + batch_size, len(dset))))
         src = src.reshape(src.shape[0], src.shape[1], num_joints, 3)
-        pred = predictor.predict(src, autocast_bf16=bf16)
+        tgt = tgt.reshape(tgt.shape[0], tgt.shape[1], num_joints, 3)
+        feats = predictor.predict_features(src, autocast_bf16=bf16)
+        with torch.inference_mode():
+            if loss_fn is not None:
+                device = feats.device
+                loss, _ = loss_fn(feats, representations.encode(tgt.to(device), rep),
+                                  representations.encode(src.to(device), rep))
+                loss_sum += float(loss) * src.shape[0]
+            pred = representations.decode(feats, rep, num_joints)
         srcs.append(src.numpy())
         preds.append(pred.cpu().double().numpy())
-        tgts.append(tgt.reshape(tgt.shape[0], tgt.shape[1], num_joints, 3).numpy())
+        tgts.append(tgt.numpy())
     if not srcs:
         raise MotionpredError(f"the {dset.split} split has no evaluation windows")
     return Predictions(src=np.concatenate(srcs).astype(np.float64), pred=np.concatenate(preds),
-                       tgt=np.concatenate(tgts).astype(np.float64), actions=dset.actions())
+                       tgt=np.concatenate(tgts).astype(np.float64), actions=dset.actions(),
+                       loss=loss_sum / len(dset) if loss_fn is not None else None)
 
 
 def _rotmat(aa: np.ndarray) -> np.ndarray:
@@ -227,7 +239,11 @@ def validation_mpjpe(predictor: Predictor, dset: WindowDataset, data: PreparedDa
     a protocol folder, "scored_mean": the mean over the `scored_actions` of each action's mean,
     as the tables average actions. Used every epoch; the protocol's filled, all-joint MPJPE is
     `evaluate_protocol`'s."""
-    p = run_model(predictor, dset, batch_size, bf16=bf16)
+    return mpjpe_summary(run_model(predictor, dset, batch_size, bf16=bf16), dset, data)
+
+
+def mpjpe_summary(p: Predictions, dset: WindowDataset, data: PreparedData) -> dict[str, float]:
+    """`validation_mpjpe` of predictions `run_model` made on `dset`."""
     errors = metrics.mpjpe_per_frame(p.pred, p.tgt)
     per_frame = errors.mean  # (T,)
     out = {str(h): float(per_frame[h - 1]) for h in default_horizons(p.pred.shape[1])}
@@ -252,7 +268,12 @@ def validation_mae_scored(predictor: Predictor, dset: WindowDataset, data: Prepa
     """MAE at the default horizons over all windows, and the mean over the `scored_actions` of
     each action's MAE (None when the split names no scored action). Used every epoch: an angle
     model's checkpoint is chosen on the second at the last horizon."""
-    p = run_model(predictor, dset, batch_size, bf16=bf16)
+    return mae_summary(run_model(predictor, dset, batch_size, bf16=bf16), dset, data)
+
+
+def mae_summary(p: Predictions, dset: WindowDataset,
+                data: PreparedData) -> tuple[dict[str, float], dict[str, float] | None]:
+    """`validation_mae_scored` of predictions `run_model` made on `dset`."""
     joints = default_joints(data)
     horizons = default_horizons(p.pred.shape[1])
     pred_r, tgt_r = _rotmat(p.pred), _rotmat(p.tgt)

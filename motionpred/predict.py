@@ -76,15 +76,20 @@ class Predictor:
         return replace(self, model=model, normalizer=copy.copy(self.normalizer))
 
     @torch.inference_mode()
-    def predict(self, src_aa: torch.Tensor, autocast_bf16: bool = False) -> torch.Tensor:
-        """(B, S, J, 3) radians -> (B, T, J, 3) radians, in eval mode."""
+    def predict_features(self, src_aa: torch.Tensor, autocast_bf16: bool = False) -> torch.Tensor:
+        """(B, S, J, 3) radians -> (B, T, D) de-normalised predicted features, in eval mode."""
         was_training = self.model.training
         self.model.eval()
         try:
-            feats = self.forward_features(src_aa.to(self.device, torch.float32), autocast_bf16=autocast_bf16)
-            return representations.decode(feats, self.representation, self.num_joints)
+            return self.forward_features(src_aa.to(self.device, torch.float32), autocast_bf16=autocast_bf16)
         finally:
             self.model.train(was_training)
+
+    @torch.inference_mode()
+    def predict(self, src_aa: torch.Tensor, autocast_bf16: bool = False) -> torch.Tensor:
+        """(B, S, J, 3) radians -> (B, T, J, 3) radians, in eval mode."""
+        return representations.decode(self.predict_features(src_aa, autocast_bf16), self.representation,
+                                      self.num_joints)
 
     @classmethod
     def from_checkpoint(cls, ckpt: dict | str | os.PathLike, device: str | torch.device = "cpu") -> "Predictor":

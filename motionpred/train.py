@@ -41,7 +41,7 @@ from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import OPTIMIZERS, Config, check_device
 from motionpred.dataset import EpochBatches, PreparedData, WindowDataset
 from motionpred.errors import MotionpredError
-from motionpred.evaluate import (default_horizons, scored_actions, validation_mae_scored, validation_mpjpe,
+from motionpred.evaluate import (default_horizons, mae_summary, mpjpe_summary, run_model, scored_actions,
                                  zero_velocity_predictor)
 from motionpred.losses import MotionLoss, loss_spec
 from motionpred.predict import Predictor
@@ -512,9 +512,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     break
                 continue
             if len(val_set):
-                record["val_loss"] = _validation_loss(predictor, loss_fn, val_set, rep, num_joints,
-                                                      t.eval_batch_size, t.bf16)
-                record.update(_validation_metrics(predictor, val_set, data, t.eval_batch_size, t.bf16))
+                record.update(_validation_metrics(predictor, val_set, data, t.eval_batch_size, t.bf16, loss_fn))
                 score_now = record[val_key][score_key]
             else:
                 score_now = record["train_loss"]
@@ -559,31 +557,13 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
 
 
 def _validation_metrics(predictor: Predictor, dset: WindowDataset, data: PreparedData, batch_size: int,
-                        bf16: bool = False) -> dict:
+                        bf16: bool = False, loss_fn: MotionLoss | None = None) -> dict:
     """An epoch's validation entries of metrics.jsonl: "val_mpjpe" for a position model; "val_mae"
-    (all windows) and, where the folder names scored actions, "val_mae_scored" for an angle model."""
+    (all windows) and, where the folder names scored actions, "val_mae_scored" for an angle model;
+    with `loss_fn`, "val_loss", from the same forward pass over the windows."""
+    p = run_model(predictor, dset, batch_size, bf16=bf16, loss_fn=loss_fn)
+    out = {} if loss_fn is None else {"val_loss": p.loss}
     if predictor.representation == representations.POSITIONS:
-        return {"val_mpjpe": validation_mpjpe(predictor, dset, data, batch_size, bf16=bf16)}
-    overall, scored = validation_mae_scored(predictor, dset, data, batch_size, bf16=bf16)
-    return {"val_mae": overall, **({"val_mae_scored": scored} if scored is not None else {})}
-
-
-@torch.no_grad()
-def _validation_loss(predictor: Predictor, loss_fn: MotionLoss, dset: WindowDataset, rep: str, num_joints: int,
-                     batch_size: int, bf16: bool) -> float:
-    model = predictor.model
-    was = model.training
-    model.eval()
-    total, count = 0.0, 0
-    try:
-        for start in range(0, len(dset), batch_size):
-            src, tgt = dset.batch(np.arange(start, min(start + batch_size, len(dset))))
-            src = src.to(predictor.device).reshape(src.shape[0], src.shape[1], num_joints, 3)
-            tgt = tgt.to(predictor.device).reshape(tgt.shape[0], tgt.shape[1], num_joints, 3)
-            pred = predictor.forward_features(src, autocast_bf16=bf16)
-            loss, _ = loss_fn(pred, representations.encode(tgt, rep), representations.encode(src, rep))
-            total += float(loss) * src.shape[0]
-            count += src.shape[0]
-    finally:
-        model.train(was)
-    return total / max(count, 1)
+        return {**out, "val_mpjpe": mpjpe_summary(p, dset, data)}
+    overall, scored = mae_summary(p, dset, data)
+    return {**out, "val_mae": overall, **({"val_mae_scored": scored} if scored is not None else {})}

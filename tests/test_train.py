@@ -270,6 +270,38 @@ def test_window_datasets_pickle_as_their_folder(tiny_prepared):
         assert torch.equal(x, y)
 
 
+def test_validation_loss_and_errors_come_from_one_pass_and_match_the_saved_model(tiny_prepared, tmp_path):
+    """An epoch's val_loss is the loss of the model it saved, averaged over every validation window
+    (batches of unequal size weighted by their windows), and its val_mae that model's: the single
+    forward pass that gives both changes neither. 6d, so features are not the radians."""
+    from motionpred import representations
+    from motionpred.dataset import PreparedData, WindowDataset
+    from motionpred.evaluate import run_model, validation_mae
+    from motionpred.losses import MotionLoss
+
+    cfg = config(tiny_prepared, epochs=1, eval_batch_size=7)
+    cfg.data.representation = "6d"
+    cfg.loss = losses.parse_loss("mse+outlier:vel=0.1,acc=0.1")
+    train(cfg, tmp_path / "run", progress=False)
+    rec, = records(tmp_path / "run")
+    predictor = Predictor.from_checkpoint(tmp_path / "run" / "last.pt")
+    data = PreparedData(tiny_prepared)
+    val = WindowDataset(data, "validation")
+    assert len(val) % 7, "the test wants a last batch smaller than the others"
+    loss_fn = MotionLoss(cfg.loss, data.meta["kinematics"], "6d", data.num_joints, constant=data.constant_channels,
+                         scale=predictor.normalizer.std.numpy())
+    src, tgt = val.batch(np.arange(len(val)))  # every window in one batch
+    src = src.reshape(len(val), src.shape[1], -1, 3)
+    tgt = tgt.reshape(len(val), tgt.shape[1], -1, 3)
+    feats = predictor.predict_features(src)
+    with torch.no_grad():
+        loss, _ = loss_fn(feats, representations.encode(tgt, "6d"), representations.encode(src, "6d"))
+    assert rec["val_loss"] == pytest.approx(float(loss), rel=1e-5)
+    assert rec["val_mae"] == pytest.approx(validation_mae(predictor, val, data, batch_size=7), rel=1e-12)
+    with_loss, without = run_model(predictor, val, 7, loss_fn=loss_fn), run_model(predictor, val, 7)
+    assert without.loss is None and np.array_equal(with_loss.pred, without.pred)
+
+
 def test_checkpoints_are_chosen_on_the_mean_over_the_validation_actions_with_test_windows(tmp_path):
     """A validation split spread unevenly over actions, one of them without test files (as cmu60's
     held-out files are 88 % basketball_signal and directing_traffic): the score that chooses
