@@ -17,7 +17,9 @@ Steps, each with the library's own commands (what a user would run):
    angle mean, with the zero-velocity row and how far each model is from it.
 
 The JSON holds numbers only (no recordings, windows or weights). Runs are kept in ``--work``;
-``--reuse`` scores runs already there (same recipe, finished) instead of training them again.
+``--reuse`` scores runs already there (same recipe, finished) instead of training them again;
+``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
+docs/standard.md is that rendering).
 """
 
 from __future__ import annotations
@@ -201,8 +203,8 @@ def markdown(result: dict) -> str:
              "a position model's on the mean over the scored actions, an angle model's on the MAE at the last "
              "horizon, averaged over the scored actions in runs trained since 4b85da2; each model's section names "
              "the number), or the last one of the run (rows marked `(last epoch)`). "
-             "The reference CMU scripts define no validation split; which epoch PGBIG's released numbers come from "
-             "could not be checked here.", ""]
+             "The reference CMU scripts define no validation split. "
+             + " ".join(f"{p.method}: {p.checkpoint}." for p in proto.published if p.checkpoint), ""]
     lines += summary(result)
     for name, model in result["models"].items():
         cmp = model.get("comparison")
@@ -290,7 +292,18 @@ def main() -> int:
                         help="which checkpoints of each run to score: best (validation-chosen), last, or both")
     parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
     parser.add_argument("--json", type=Path, default=Path("docs/standard.json"))
+    parser.add_argument("--render", type=Path, metavar="JSON",
+                        help="write --out from a JSON this script wrote, training and scoring nothing")
     args = parser.parse_args()
+    if args.render:
+        try:
+            result = json.loads(args.render.read_text(encoding="utf-8"))
+            text = markdown(result)
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            print(f"standard: --render {args.render}: {err}", file=sys.stderr)
+            return 2
+        atomic_write_text(args.out, text)
+        return 0
     if args.data is None or not args.data.is_dir():
         print(f"standard: no data folder ({args.data}); set MOTIONPRED_DATA or pass --data", file=sys.stderr)
         return 2

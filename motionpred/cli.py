@@ -442,6 +442,8 @@ def _print_published(model: str, table: dict, pub: dict) -> None:
     rows.append({"action": "", "who": pub["method"], **{f"{lab} ms": f"{pub['common_mean'][lab]:.2f}" for lab in labels}})
     print(f"\nbeside {pub['method']} ({pub['source']}), on the {n} actions both have:")
     print(format_table(rows, ["action", "who", *[f"{lab} ms" for lab in labels]]))
+    if pub.get("checkpoint"):
+        print(f"{pub['method']}'s checkpoint: {pub['checkpoint']}")
 
 
 def _fmt_err(value: float, table: dict) -> str:

@@ -360,7 +360,7 @@ def _published_beside(pub, entry: dict) -> dict:
     out = {"method": pub.method, "source": pub.source, "labels_ms": list(pub.labels_ms),
            "per_action": {a: dict(zip(pub.labels_ms, v)) for a, v in theirs.items()},
            "mean": dict(zip(pub.labels_ms, pub.mean)) if pub.mean else None, "mean_over": list(pub.mean_over),
-           "common_actions": common}
+           "common_actions": common, "checkpoint": pub.checkpoint}
     if common:
         index = {lab: i for i, lab in enumerate(pub.labels_ms)}
         out["common_mean"] = {lab: float(np.mean([theirs[a][index[lab]] for a in common])) for lab in labels}

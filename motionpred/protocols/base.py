@@ -101,6 +101,9 @@ class Published:
     per_action: tuple[tuple[str, tuple[float, ...]], ...]  # (action, values at labels_ms)
     mean: tuple[float, ...] = ()  # the method's own mean row over its actions; () when not given
     mean_over: tuple[str, ...] = ()  # the actions its mean row covers
+    # how the reference code chose the checkpoint these numbers come from, where its code shows
+    # it ("" when not checked): a row chosen on test windows is not a held-out number
+    checkpoint: str = ""
 
 
 @dataclass(frozen=True)

@@ -27,9 +27,9 @@ STATIC_JOINTS = (0, 1, 2, 7, 8, 13)  # copied from the ground truth
 ANGLE_CHANNELS = 64  # §3a: training std >= 1e-4, first 6 dropped
 SKELETON_SCALE = 70  # §3: the FK offsets are 70x the table's values
 SPLIT_FOLDERS = ("train", "test")
-# The reference codes have no validation set (PGBIG and LTD choose checkpoints on the test
-# windows); motionpred holds out a tenth of each action's training frames instead: the end of
-# its longest training file (dataset.prepare_protocol).
+# The reference codes have no validation set (PGBIG chooses its checkpoint on the test windows,
+# LTD on the training error: `Published.checkpoint` below); motionpred holds out a tenth of each
+# action's training frames instead: the end of its longest training file (dataset.prepare_protocol).
 VALIDATION_TAIL = 0.1
 
 
@@ -58,11 +58,16 @@ PGBIG_3D_ALL = Published(
                 ("washwindow", (4.63, 9.16, 20.87, 27.35, 39.70, 65.69))),
     mean=(9.68, 18.10, 34.44, 41.89, 54.37, 76.84),
     mean_over=("basketball", "jumping", "running", "soccer", "walking", "washwindow"),
+    checkpoint="chosen on the test windows: PGBIG's main_cmu_3d.py (commit 9380daa) keeps as best the epoch with the "
+               "lowest test error (all 8 actions' windows, 25 frames), and its validation loader reads the test "
+               "split too",
 )
 # LTD's 8-action angle mean (its README); not comparable with a mean over fewer actions.
 LTD_ANGLES = Published(
     table="angles-ltd8", method="LTD (ICCV 2019)", source="LTD's README, CMU angles, mean over 8 actions",
     labels_ms=("80", "160", "320", "400"), per_action=(), mean=(0.25, 0.39, 0.68, 0.79), mean_over=ACTIONS,
+    checkpoint="LTD's main_cmu.py (commit eebaf34) has no validation set and keeps as best the epoch with the "
+               "lowest training Euler error; the README does not say which checkpoint its numbers come from",
 )
 
 PROTOCOL = Protocol(
