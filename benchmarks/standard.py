@@ -18,6 +18,8 @@ Steps, each with the library's own commands (what a user would run):
 
 The JSON holds numbers only (no recordings, windows or weights). Runs are kept in ``--work``;
 ``--reuse`` scores runs already there (same recipe, finished) instead of training them again;
+``--keep docs/standard.json`` keeps an earlier report's rows of the recipes not run now (each
+naming the date, commit and CPU it was trained on);
 ``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
 docs/standard.md is that rendering).
 """
@@ -181,13 +183,32 @@ def summary(result: dict) -> list[str]:
             "validation-chosen one; neither choice looks at test windows.", ""]
 
 
+def _kept(result: dict, model: dict) -> bool:
+    """A row trained and scored at another commit than the report's (`--keep`)."""
+    return model.get("scored", {}).get("git", result["git"]) != result["git"]
+
+
+def keep_rows(result: dict, earlier: dict, recipes: list[str]) -> None:
+    """Add to `result` the rows of an earlier report whose recipe is not run now, each with the date,
+    commit and machine it was trained and scored on (a row already kept once keeps its own)."""
+    for key, model in earlier["models"].items():
+        if model["recipe_name"] in recipes:
+            continue
+        model = dict(model)
+        model.setdefault("scored", {"date": earlier["date"], "git": earlier["git"], "machine": earlier["machine"]})
+        result["models"][key] = model
+        result["minutes"].setdefault(model["recipe_name"], earlier["minutes"][model["recipe_name"]])
+
+
 def markdown(result: dict) -> str:
     proto = protocols.get(PROTOCOL)
     lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
              f"Written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}`; "
              f"python {result['machine']['python']}, torch {result['machine']['torch']}, "
              f"{result['machine']['cores']} cores, CPU only. Seed {result['seed']}; training budgets (minutes): "
-             f"{', '.join(f'{k} {v:g}' for k, v in result['minutes'].items())}. Numbers only; the JSON beside this file holds them all.", "",
+             f"{', '.join(f'{k} {v:g}' for k, v in result['minutes'].items())}. Numbers only; the JSON beside this file holds them all."
+             + (" Rows kept from an earlier report (`--keep`) name the date, commit and CPU they were trained and "
+                "scored on in their section." if any(_kept(result, m) for m in result["models"].values()) else ""), "",
              "## What is compared", "",
              f"- Data: `../shared/data/cmu-expmap` prepared with `motionpred prepare --protocol cmu-li` "
              f"({result['src_len']} observed -> {result['tgt_len']} predicted frames, every 2nd frame). "
@@ -214,12 +235,15 @@ def markdown(result: dict) -> str:
                   if model["checkpoint"] == "best" else
                   f"scored: the last epoch's checkpoint (epoch {t['epochs']}, the end of the cosine schedule)")
         lines += [f"## {name}", "",
-                  f"Recipe: `{json.dumps(RECIPES[model['recipe_name']], sort_keys=True)}`. Trained "
+                  f"Recipe: `{json.dumps(model['recipe'], sort_keys=True)}`. Trained "
                   f"{t['train_minutes']:.1f} min, {t['epochs']} epochs ({t['steps']} steps, median "
                   f"{t['windows_per_s']:.0f} windows/s), {t['parameters']} parameters; best validation epoch "
                   f"{t['best_epoch']} (by the validation {t.get('selected_on', 'mean')}); {scored}."
                   + (" Reused: this run was trained before the commit named above, by the code of an earlier one."
-                     if t.get("reused") else ""), ""]
+                     if t.get("reused") else "")
+                  + (f" Kept from an earlier report: trained and scored on {model['scored']['date']} at commit "
+                     f"`{model['scored']['git']}`, {model['scored']['machine'].get('cpu', '?')}."
+                     if _kept(result, model) else ""), ""]
         main = rep["tables"][MAIN_TABLE]
         labels = rep["label_ms"]
         lines += [f"### 3d-all (mm) per action", "",
@@ -292,6 +316,8 @@ def main() -> int:
                         help="which checkpoints of each run to score: best (validation-chosen), last, or both")
     parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
     parser.add_argument("--json", type=Path, default=Path("docs/standard.json"))
+    parser.add_argument("--keep", type=Path, metavar="JSON",
+                        help="keep the rows of an earlier report (its JSON) whose recipes are not run now")
     parser.add_argument("--render", type=Path, metavar="JSON",
                         help="write --out from a JSON this script wrote, training and scoring nothing")
     args = parser.parse_args()
@@ -325,6 +351,15 @@ def main() -> int:
     if unknown:
         print(f"standard: --recipes: unknown {', '.join(unknown)}; known: {', '.join(RECIPES)}", file=sys.stderr)
         return 2
+    earlier = None
+    if args.keep:
+        try:
+            earlier = json.loads(args.keep.read_text(encoding="utf-8"))
+            if earlier.get("protocol") != PROTOCOL or not isinstance(earlier.get("models"), dict):
+                raise ValueError(f"not a report of this script for {PROTOCOL}")
+        except (OSError, ValueError) as err:
+            print(f"standard: --keep {args.keep}: {err}", file=sys.stderr)
+            return 2
     prepared = args.work / "prepared-cmu-li"
     if not is_prepared_folder(prepared) or (PreparedData(prepared).protocol or {}).get("name") != PROTOCOL:
         progress(f"prepare --protocol {PROTOCOL} into {prepared}")
@@ -346,8 +381,12 @@ def main() -> int:
             report = evaluate_protocol(predictor, data)
             report["evaluate_seconds"] = time.perf_counter() - start
             result["models"][key] = {"recipe_name": name, "recipe": RECIPES[name], "checkpoint": checkpoint,
+                                     "scored": {"date": result["date"], "git": result["git"],
+                                                "machine": result["machine"]},
                                      "train": trained, "report": report, "comparison": compare(report)}
             result["time_labels"] = report["time_labels"]
+    if earlier is not None:
+        keep_rows(result, earlier, recipes)
     for path, text in ((args.json, json.dumps(result, indent=1) + "\n"), (args.out, markdown(result))):
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, text)

@@ -37,3 +37,33 @@ def test_render_writes_the_report_from_a_json_and_rejects_a_broken_one(tmp_path)
                            "--out", str(tmp_path / "x.md")], capture_output=True, text=True)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and "broken.json" in done.stderr
     assert not (tmp_path / "x.md").exists()
+
+
+def test_kept_rows_keep_their_own_date_commit_and_budget():
+    """`--keep`: the rows of recipes not run now come from the earlier report, each naming where it was
+    trained; the rows run now do not."""
+    earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    now = json.loads(json.dumps(earlier))
+    now.update(git="f" * 40, date="2027-01-01", minutes={"gcn-xyz": 60.0})
+    now["models"] = {k: dict(m, scored={"date": now["date"], "git": now["git"], "machine": now["machine"]})
+                     for k, m in earlier["models"].items() if m["recipe_name"] == "gcn-xyz"}
+    standard.keep_rows(now, earlier, ["gcn-xyz"])
+    assert list(now["models"]) == list(earlier["models"])  # the run's rows first, then the kept ones in order
+    assert now["minutes"] == {"gcn-xyz": 60.0, **{k: v for k, v in earlier["minutes"].items() if k != "gcn-xyz"}}
+    for key, model in now["models"].items():
+        assert standard._kept(now, model) == (model["recipe_name"] != "gcn-xyz"), key
+    text = standard.markdown(now)
+    kept = f"Kept from an earlier report: trained and scored on {earlier['date']} at commit `{earlier['git']}`"
+    sections = text.split("\n## ")
+    for section in sections:
+        title = section.splitlines()[0]
+        if title.startswith(("mlp-xyz", "mlp-aa")):
+            assert kept in section, title
+        elif title.startswith("gcn-xyz"):
+            assert kept not in section, title
+    # kept once, kept again: the row keeps its own provenance, not the second report's
+    later = json.loads(json.dumps(now))
+    later.update(git="e" * 40, models={})
+    standard.keep_rows(later, now, [])
+    assert later["models"]["mlp-xyz"]["scored"]["git"] == earlier["git"]
+    assert later["models"]["gcn-xyz"]["scored"]["git"] == "f" * 40
