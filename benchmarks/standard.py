@@ -58,10 +58,11 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # steps in the CPU budget; siMLPe: 3e-4, batch 256, 35k+ steps); it predicts all 25
 # frames at once rather than rolling a 10-frame model out (same model, no compounding error).
 # gcn-xyz follows LTD's CMU 3D recipe (Mao et al. 2019, main_cmu_3d.py): 10 observed frames
-# padded with the last to 35, all 35 DCT coefficients, 12 blocks of 256 hidden, dropout 0.5, the
-# position loss, gradient norm clipped at 1; but Adam lr 1e-3 with batch 64 and a cosine schedule
-# to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96 a epoch, 50 epochs) and bf16 autocast, so
-# that about 40 epochs fit in the CPU hour.
+# padded with the last to 35, all 35 DCT coefficients, 12 blocks of 256 hidden, the position
+# loss, gradient norm clipped at 1; but dropout 0.1 (LTD: 0.5, PGBIG: 0.3; 0.1 had the lowest
+# validation error of the three in 4-epoch runs, docs/benchmarks.md "The GCN on cmu-li"), Adam
+# lr 1e-3 with batch 64 and a cosine schedule to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96
+# a epoch, 50 epochs) and bf16 autocast, so that about 40 epochs fit in the CPU hour.
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
