@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import torch
@@ -27,6 +27,9 @@ from motionpred.errors import MotionpredError
 from motionpred.formats import skeletons
 from motionpred.predict import Predictor
 from motionpred.skeleton import Skeleton
+
+if TYPE_CHECKING:
+    from motionpred.losses import MotionLoss
 
 PLAUSIBILITY_PERCENTILES = (1.0, 99.0)
 
@@ -122,7 +125,7 @@ class Predictions:
 
 
 def run_model(predictor: Predictor, dset: WindowDataset, batch_size: int = 256, progress: bool = False,
-              bf16: bool = False, loss_fn=None) -> Predictions:
+              bf16: bool = False, loss_fn: MotionLoss | None = None) -> Predictions:
     """Predict every window of a dataset (in order). With `loss_fn` (a `losses.MotionLoss`), also
     its mean over the windows, from the same forward pass (training's validation needs both)."""
     if predictor.src_len != dset.src_len or predictor.tgt_len != dset.tgt_len:
