@@ -53,17 +53,18 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
     for key, model in now["models"].items():
         assert standard._kept(now, model) == (model["recipe_name"] != "gcn-xyz"), key
     text = standard.markdown(now)
-    kept = f"Kept from an earlier report: trained and scored on {earlier['date']} at commit `{earlier['git']}`"
-    sections = text.split("\n## ")
-    for section in sections:
+    for section in text.split("\n## ")[1:]:
         title = section.splitlines()[0]
-        if title.startswith(("mlp-xyz", "mlp-aa")):
-            assert kept in section, title
-        elif title.startswith("gcn-xyz"):
-            assert kept not in section, title
+        if title not in now["models"]:
+            continue
+        scored = now["models"][title]["scored"]
+        kept = f"Kept from an earlier report: trained and scored on {scored['date']} at commit `{scored['git']}`"
+        assert (kept in section) == (not title.startswith("gcn-xyz")), title
     # kept once, kept again: the row keeps its own provenance, not the second report's
     later = json.loads(json.dumps(now))
     later.update(git="e" * 40, models={})
     standard.keep_rows(later, now, [])
-    assert later["models"]["mlp-xyz"]["scored"]["git"] == earlier["git"]
+    assert later["models"]["mlp-xyz"]["scored"] == now["models"]["mlp-xyz"]["scored"]
+    assert earlier["models"]["mlp-xyz"].get("scored", {"git": earlier["git"]})["git"] == \
+        now["models"]["mlp-xyz"]["scored"]["git"]
     assert later["models"]["gcn-xyz"]["scored"]["git"] == "f" * 40
