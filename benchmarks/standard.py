@@ -45,6 +45,7 @@ from motionpred.checkpoint import load_checkpoint
 from motionpred.config import Config
 from motionpred.dataset import PreparedData, is_prepared_folder, prepare_protocol
 from motionpred.evaluate import evaluate_protocol
+from motionpred.machine import cpu_model
 from motionpred.predict import Predictor
 from motionpred.train import train
 
@@ -84,8 +85,8 @@ def git_commit() -> str | None:
 
 
 def machine() -> dict:
-    return {"python": platform.python_version(), "torch": torch.__version__, "cpu": platform.processor() or
-            platform.machine(), "cores": os.cpu_count(), "threads": torch.get_num_threads()}
+    return {"python": platform.python_version(), "torch": torch.__version__, "cpu": cpu_model(),
+            "cores": os.cpu_count(), "threads": torch.get_num_threads()}
 
 
 def recipe_config(name: str, data: Path, minutes: float, seed: int, threads: int) -> Config:
