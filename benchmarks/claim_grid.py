@@ -4,7 +4,8 @@ A grid is a JSON file (see ``grids/cpu90.json``)::
 
     {"description": "...",
      "budget": {"epochs": 5, "train_stride": 8},          # per run; --scale multiplies epochs;
-                                                           # also "patience", "threads" (torch threads)
+                                                           # also "patience", "threads" (torch threads),
+                                                           # "bf16" (bfloat16 autocast in training)
      "seeds": [0, 1, 2],
      "losses": {"mse": "mse", "outlier": "mse+outlier:vel=0.1,acc=0.1", ...},
      "variants": [{"name": "seq2seq", "model": "seq2seq", "params": {"hidden": 256},
@@ -83,13 +84,13 @@ WORKERS_FILE = "workers.json"
 STUDY_PREFIX = "motionpred-grid:"  # + the grid folder's absolute path
 LOCK_POLL_S = 0.5
 LOCK_WAIT_S = 120  # longer: the holder is a run without --storage (hours), not a worker queueing
-TRAINING_FIELDS = ("epochs", "train_stride", "batch_size", "patience", "threads")  # of a Cell
+TRAINING_FIELDS = ("epochs", "train_stride", "batch_size", "patience", "threads", "bf16")  # of a Cell
 
 GRID_KEYS = {"description", "smoke", "budget", "seeds", "losses", "variants", "extra_cells", "claims",
              "determinism_cell", "protocol"}
 # the protocol table a protocol folder's claims are judged on (see the module's docstring)
 PROTOCOL_CLAIM_TABLES = {"cmu-li": "angles-all"}
-BUDGET_KEYS = {"epochs", "train_stride", "patience", "threads"}
+BUDGET_KEYS = {"epochs", "train_stride", "patience", "threads", "bf16"}
 VARIANT_KEYS = {"name", "model", "params", "batch_size", "optim", "losses", "seeds", "extra_seeds", "epochs"}
 EXTRA_SEED_KEYS = {"losses", "seeds"}
 EXTRA_CELL_KEYS = {"variant", "losses", "seeds", "optim"}
@@ -119,6 +120,7 @@ class Cell:
     batch_size: int
     patience: int | None = None
     threads: int = 0
+    bf16: bool = False
 
     @property
     def trained(self) -> bool:
@@ -134,8 +136,10 @@ class Cell:
         """The cell's description; the baseline's training fields are None, so that a changed
         budget (--scale) does not make it another cell."""
         d = {**asdict(self), "optim": dict(self.optim)}
+        if not self.bf16:
+            del d["bf16"]  # so that folders trained before the key existed stay the same cells
         if not self.trained:
-            d.update({k: None for k in TRAINING_FIELDS})
+            d.update({k: None for k in TRAINING_FIELDS if k in d})
         return d
 
 
@@ -149,6 +153,7 @@ class Grid:
     train_stride: int
     patience: int | None
     threads: int
+    bf16: bool
     seeds: list[int]
     losses: dict[str, str]
     variants: list[dict]
@@ -258,6 +263,11 @@ def load_grid(path: str | os.PathLike, scale: float = 1.0) -> Grid:
     threads = budget.get("threads", 0)
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
         raise _fail(path, "budget.threads", f"expected an integer >= 0, got {threads!r}")
+    # bfloat16 autocast for the models' forward passes in training and validation (train.bf16);
+    # weights, optimizer, losses and the test scoring stay float32
+    bf16 = budget.get("bf16", False)
+    if not isinstance(bf16, bool):
+        raise _fail(path, "budget.bf16", f"expected true or false, got {bf16!r}")
     seeds = _seeds(path, "seeds", raw["seeds"])
 
     if not isinstance(raw["losses"], dict) or not raw["losses"]:
@@ -339,7 +349,7 @@ def load_grid(path: str | os.PathLike, scale: float = 1.0) -> Grid:
                                       f"{', '.join(PROTOCOL_CLAIM_TABLES)} (or null: a plain folder)")
 
     grid = Grid(path=path, raw=raw, description=str(raw.get("description", "")), smoke=bool(raw.get("smoke", False)),
-                epochs=epochs, train_stride=stride, patience=patience, threads=threads, seeds=seeds, losses=loss_table,
+                epochs=epochs, train_stride=stride, patience=patience, threads=threads, bf16=bf16, seeds=seeds, losses=loss_table,
                 variants=variants, extra_cells=extra_cells, claims=claims,
                 determinism_cell=raw.get("determinism_cell"), protocol=protocol,
                 sha256=hashlib.sha256(path.read_bytes()).hexdigest())
@@ -394,7 +404,8 @@ def expand(grid: Grid, scale: float = 1.0) -> list[Cell]:
                           loss=loss if seed is not None else "-",
                           loss_spec=grid.losses[loss] if seed is not None else "-", optim=dict(optim),
                           seed=seed, epochs=scaled_epochs(v["epochs"], scale), train_stride=grid.train_stride,
-                          batch_size=v["batch_size"], patience=grid.patience, threads=grid.threads))
+                          batch_size=v["batch_size"], patience=grid.patience, threads=grid.threads,
+                          bf16=grid.bf16))
 
     for v in grid.variants:
         if v["model"] == BASELINE:
@@ -439,6 +450,7 @@ def train_config(cell: Cell, data_dir: Path, device: str, train_windows: int) ->
     if cell.patience is not None:
         cfg.train.patience = cell.patience
     cfg.train.threads = cell.threads
+    cfg.train.bf16 = cell.bf16
     return cfg
 
 
@@ -655,7 +667,8 @@ def _finish_grid(grid: Grid, cells: list, done: runner.CellsResult, data: Prepar
         "claim_metric": claims.claim_metric(grid.protocol, PROTOCOL_CLAIM_TABLES.get(grid.protocol)),
         "losses": [{"name": name, "spec": spec} for name, spec in grid.losses.items()],
         "budget": {"base_epochs": grid.epochs, "scale": scale, "epochs": scaled_epochs(grid.epochs, scale),
-                   "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads},
+                   "train_stride": grid.train_stride, "train_windows": train_windows, "threads": grid.threads,
+                   "bf16": grid.bf16},
         "grid_wall_s": sum(r["wall_s"] for r in records.values()) + determinism_s,
         "trained_now": trained_now, "evaluated_now": evaluated_now,
     }

@@ -763,7 +763,9 @@ def _header(meta: dict, results: dict, agg: dict) -> list[str]:
         f"- grid: `{meta['grid_file']}` (sha256 {meta['grid_sha256'][:12]}), {meta['cells']} cells: "
         f"{meta['grid_description']}",
         f"- budget: {b['epochs']} epoch(s) per run ({b['base_epochs']} in the grid × scale {b['scale']:g}), "
-        f"training windows every {b['train_stride']} frames ({b['train_windows']} windows per epoch); "
+        f"training windows every {b['train_stride']} frames ({b['train_windows']} windows per epoch)"
+        + (", bfloat16 autocast in training and validation (weights, optimizer and losses float32; the test "
+           "split scored in float32)" if b.get("bf16") else "") + "; "
         f"best.pt (best validation MAE at the last horizon{VALIDATION_AVERAGE[results['version']]}) is evaluated "
         f"on the test split"
         + ("" if agg.get("zero_velocity_val") is None else

@@ -185,6 +185,24 @@ def test_shipped_grids_load():
     load_grid(QUICK_GRID)
 
 
+def test_bf16_budget_reaches_the_training_config_and_float32_cells_keep_their_description(tmp_path):
+    from claim_grid import train_config
+
+    grid = json.loads(QUICK_GRID.read_text())
+    assert "bf16" not in grid["budget"]
+    plain = load_grid(QUICK_GRID).cells[1]
+    assert "bf16" not in plain.to_dict()  # folders trained before the key existed stay the same cells
+    assert not train_config(plain, tmp_path, "cpu", 100).train.bf16
+    grid["budget"]["bf16"] = True
+    path = tmp_path / "bf16.json"
+    path.write_text(json.dumps(grid))
+    cells = load_grid(path).cells
+    assert cells[0].to_dict()["bf16"] is None  # the baseline is not trained
+    cell = cells[1]
+    assert cell.to_dict()["bf16"] is True and train_config(cell, tmp_path, "cpu", 100).train.bf16
+    assert {k: v for k, v in cell.to_dict().items() if k != "bf16"} == plain.to_dict()  # only that differs
+
+
 @pytest.mark.parametrize("edit, key", [
     (lambda g: g["variants"][1].update(model="lstm9"), "variants[1].model"),
     (lambda g: g["variants"][1].update(params={"hidden": 16, "width": 3}), "variants[1].params"),
@@ -193,6 +211,7 @@ def test_shipped_grids_load():
     (lambda g: g["extra_cells"][0]["optim"].update(name="lion"), "extra_cells[0].optim.name"),
     (lambda g: g["claims"].update(attention="st_missing"), "claims.attention"),
     (lambda g: g.update(budgets={}), "root"),
+    (lambda g: g["budget"].update(bf16="yes"), "budget.bf16"),
 ])
 def test_bad_grid_names_file_and_key(tmp_path, tiny_prepared, capsys, edit, key):
     grid = json.loads(QUICK_GRID.read_text())

@@ -115,6 +115,8 @@ def test_the_issue_12_grids_run_both_settings_and_the_determinism_cell(path):
     assert [s["name"] for s in grid.claims["settings"]] == ["paper", "motionpred"]
     assert grid.determinism_cell in names
     assert grid.threads == 1  # the two protocols' grids run side by side, one per core
+    assert grid.bf16  # bfloat16 autocast: the budget fits 120 minutes on CPUs without AMX too
+    assert all(c.bf16 and c.to_dict()["bf16"] for c in grid.cells if c.trained)
     for setting in grid.claims["settings"]:
         for loss in (setting["base"], setting["outlier"], setting["deviation"]):
             assert f"{setting['attention']}__{loss}__adam__s0" in names
