@@ -163,7 +163,8 @@ def _cell(value: float, digits: int = 2) -> str:
 def summary(result: dict) -> list[str]:
     """The first table a reader wants: every scored row's 3d-all mean over the six actions beside
     PGBIG's and zero-velocity's."""
-    rows, labels, pub_row, zero_row = [], None, None, None
+    rows, labels, pub_row = [], None, None
+    zeros: dict[int, tuple[dict, list[str]]] = {}  # observed frames -> zero-velocity's means, its rows
     for name, model in result["models"].items():
         cmp = model.get("comparison")
         if not cmp:
@@ -174,13 +175,21 @@ def summary(result: dict) -> list[str]:
                     + f" | {sum(v['met'] for r in cmp['per_action'].values() for v in r.values())} of "
                     f"{sum(len(r) for r in cmp['per_action'].values())} |")
         pub_row = f"| {cmp['method']} | " + " | ".join(_cell(six[lab]["published"]) for lab in labels) + " | |"
-        zero = model["report"]["tables"][MAIN_TABLE]["zero_velocity"]["mean"]
-        zero_row = "| zero-velocity | " + " | ".join(_cell(zero[lab]) for lab in labels) + " | |"
+        table = model["report"]["tables"][MAIN_TABLE]
+        observed = table.get("observed_frames", model["report"]["src_len"])
+        names = zeros.setdefault(observed, (table["zero_velocity"]["mean"], []))[1]
+        if model["recipe_name"] not in names:
+            names.append(model["recipe_name"])
     if not rows:
         return []
+    zero_rows = []
+    for observed, (zero, names) in sorted(zeros.items()):
+        # one row per window set: a model that reads fewer observed frames has more windows
+        which = "" if len(zeros) == 1 else f" (windows of {observed} observed frames: {', '.join(names)})"
+        zero_rows.append(f"| zero-velocity{which} | " + " | ".join(_cell(zero[lab]) for lab in labels) + " | |")
     return ["## Summary: 3d-all, mean of the six actions (mm)", "",
             "| row | " + " | ".join(f"{lab} ms" for lab in labels) + " | cells at or below PGBIG |",
-            "|---|" + "---|" * (len(labels) + 1), *rows, pub_row, zero_row, "",
+            "|---|" + "---|" * (len(labels) + 1), *rows, pub_row, *zero_rows, "",
             "Rows named `(last epoch)` score the checkpoint at the end of the training budget instead of the "
             "validation-chosen one; neither choice looks at test windows.", ""]
 
@@ -220,8 +229,10 @@ def markdown(result: dict) -> str:
              f"- Time labels: {result['time_labels']}.",
              "- Main table: `3d-all`, PGBIG's released rule: every window of every test file, mean joint error over "
              "all 38 joints (25 predicted; duplicates and static joints filled as the protocol says), per action, "
-             "then the mean over actions. PGBIG observes 10 frames; our models observe 50, so their windows start "
-             "40 frames later in each file: the predicted frames are PGBIG's from frame 50 on.",
+             "then the mean over actions. Its windows are every start of I + 25 frames, I the observed frames: "
+             "PGBIG observes 10. A model that reads only the last 10 of its 50 observed frames is scored on PGBIG's "
+             "windows exactly; one that reads all 50 on windows that start 40 frames later in each file (the "
+             "predicted frames are PGBIG's from frame 50 on). Each model's section says which.",
              f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}; "
              "a position model's on the mean over the scored actions, an angle model's on the MAE at the last "
              "horizon, averaged over the scored actions in runs trained since 4b85da2; each model's section names "
@@ -248,6 +259,10 @@ def markdown(result: dict) -> str:
                      if _kept(result, model) else ""), ""]
         main = rep["tables"][MAIN_TABLE]
         labels = rep["label_ms"]
+        observed = main.get("observed_frames", rep["src_len"])  # reports before 2026-12-20: all observed frames
+        lines += [f"Windows of `{MAIN_TABLE}`: {main['windows']}, those of {observed} observed -> {rep['tgt_len']} "
+                  f"predicted frames" + (" (the model reads the last 10 observed frames: PGBIG's windows)"
+                                         if observed == 10 else "") + ".", ""]
         lines += [f"### 3d-all (mm) per action", "",
                   "| action | row | " + " | ".join(f"{lab} ms" for lab in labels) + " |",
                   "|---|---|" + "---|" * len(labels)]

@@ -384,8 +384,11 @@ def print_protocol_report(reports: list[dict]) -> None:
     """Every table of the protocol side by side (the mean row of each), then each table per action."""
     first = reports[0]
     labels = first["label_ms"]
-    print(f"protocol {first['protocol']}: {first['src_len']} -> {first['tgt_len']} frames; "
-          f"{first['aggregation']}; {first['time_labels']}")
+    observed = first.get("observed_frames", first["src_len"])
+    print(f"protocol {first['protocol']}: {first['src_len']} -> {first['tgt_len']} frames"
+          + (f" (the model reads the last {observed}: windows of rules that depend on the input length are those "
+             f"of {observed} -> {first['tgt_len']})" if observed < first["src_len"] else "")
+          + f"; {first['aggregation']}; {first['time_labels']}")
     rows = []
     for report in reports:
         for name, table in report["tables"].items():

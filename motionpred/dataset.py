@@ -1281,12 +1281,28 @@ class PreparedData:
             for quantity, s in stats[kinematics.POSITION_KINEMATICS].items()}
         return out
 
-    def protocol_windows(self, rule: str) -> np.ndarray:
-        """(N, 2) (clip index, start) of the test windows of window rule `rule`."""
+    def protocol_windows(self, rule: str, observed: int | None = None) -> np.ndarray:
+        """(N, 2) (clip index, start) of the test windows of window rule `rule`.
+
+        With `observed` < src_len (a model that reads only its last `observed` frames), the
+        rule's windows of `observed` -> tgt_len frames instead: for a rule whose windows depend
+        on the input length (PGBIG's "all": every start of an I + O window) these are the
+        published windows of a model observing I = `observed`. Starts stay in this folder's
+        src_len -> tgt_len coordinates, so a window may start before its clip (by at most
+        src_len - observed frames); `WindowDataset.batch` repeats the clip's first frame there,
+        frames the model does not read."""
         rules = (self.protocol or {}).get("windows", {})
         if rule not in rules:
             raise MotionpredError(f"{self.root}: no test windows of rule {rule!r}; it has: {', '.join(rules) or 'none'}")
-        return np.asarray(rules[rule], dtype=np.int64).reshape(-1, 2)
+        if observed is None or observed == self.src_len:
+            return np.asarray(rules[rule], dtype=np.int64).reshape(-1, 2)
+        if not 1 <= observed < self.src_len:
+            raise ValueError(f"observed must be in [1, {self.src_len}], got {observed}")
+        test_files = [(i, c["action"], c["subaction"], c["frames"]) for i, c in enumerate(self.clips)
+                      if c["split"] == "test"]
+        pairs = protocol_windows.rule_windows(self.protocol["name"], rule, test_files, observed, self.tgt_len)
+        shift = self.src_len - observed
+        return np.asarray([[f, s - shift] for f, s in pairs], dtype=np.int64).reshape(-1, 2)
 
     @property
     def src_len(self) -> int:
@@ -1397,6 +1413,9 @@ class WindowDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         clip, start = self.index[i]
         first = self.data.clips[clip]["start"] + start
+        if start < 0:  # see batch
+            src, tgt = self.batch(np.asarray([i]))
+            return src[0], tgt[0]
         window = np.asarray(self.array[first:first + self.src_len + self.tgt_len])  # (W, J, 3)
         window = torch.from_numpy(window.reshape(window.shape[0], -1).copy())  # (W, J*3)
         return window[:self.src_len], window[self.src_len:]
@@ -1405,8 +1424,9 @@ class WindowDataset(torch.utils.data.Dataset):
         """Windows at the given positions, gathered in one indexing operation:
         src (B, src_len, J*3) and tgt (B, tgt_len, J*3), float32 radians."""
         idx = self.index[positions]  # (B, 2)
-        starts = np.asarray([self.data.clips[c]["start"] for c in idx[:, 0]], dtype=np.int64) + idx[:, 1]
-        frames = starts[:, None] + np.arange(self.src_len + self.tgt_len)  # (B, W)
+        clip_starts = np.asarray([self.data.clips[c]["start"] for c in idx[:, 0]], dtype=np.int64)
+        # a negative start (PreparedData.protocol_windows with `observed`) repeats the clip's first frame
+        frames = clip_starts[:, None] + np.maximum(idx[:, 1:2] + np.arange(self.src_len + self.tgt_len), 0)  # (B, W)
         window = np.asarray(self.array[frames.reshape(-1)])  # (B*W, J, 3)
         window = torch.from_numpy(window.reshape(len(idx), frames.shape[1], -1))  # (B, W, J*3)
         return window[:, :self.src_len], window[:, self.src_len:]

@@ -400,8 +400,11 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
     scorer = _TableScorer(data, protocol, predictor.representation)
     source = "positions" if predictor.representation == representations.POSITIONS else "rotations"
     tables: dict[str, dict] = {}
+    # a model that reads only its last frames is scored on the windows of that input length
+    # (PGBIG's "all" rule has T - I - O + 1 per file: more, and earlier, for a smaller I)
+    observed = predictor.observed_frames
     for rule in dict.fromkeys(t.window_rule for t in protocol.tables):
-        windows = data.protocol_windows(rule)
+        windows = data.protocol_windows(rule, observed)
         rule_tables = [t for t in protocol.tables if t.window_rule == rule]
         actions = np.asarray([data.clips[c]["action"] for c in windows[:, 0]])
         errors = {(name, t.name): [] for name, _ in models_to_score for t in rule_tables}
@@ -424,7 +427,8 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
             metric = next(m for m in protocol.metrics if m.name == t.metric)
             entry = {"metric": t.metric, "unit": metric.unit, "window_rule": rule, "used_by": t.used_by,
                      "channels": t.channels if t.metric == "euler_l2" else None,
-                     "fill": t.fill if t.metric == "euler_l2" else "protocol joints", "windows": int(len(windows))}
+                     "fill": t.fill if t.metric == "euler_l2" else "protocol joints", "windows": int(len(windows)),
+                     "observed_frames": observed}
             if not errors[("model", t.name)] or not len(windows):
                 entry["skipped"] = ("a position (xyz) model predicts no angles" if t.metric == "euler_l2" and len(windows)
                                     else "no test window of this rule fits the files")
@@ -441,7 +445,7 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
     meta = data.protocol
     return {
         "protocol": protocol.name, "model": predictor.name, "representation": predictor.representation,
-        "src_len": data.src_len, "tgt_len": data.tgt_len, "fps": data.fps,
+        "src_len": data.src_len, "tgt_len": data.tgt_len, "observed_frames": observed, "fps": data.fps,
         "horizon_frames": [k + 1 for k in frames], "label_ms": labels,
         "real_ms": None if real is None else [round(r, 1) for r in real],
         "time_labels": (f"columns are the tables' labels, {protocol.label_ms_per_frame:g} ms per predicted frame"

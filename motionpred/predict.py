@@ -38,6 +38,12 @@ class Predictor:
         return self
 
     @property
+    def observed_frames(self) -> int:
+        """The last observed frames the model reads (`MotionModel.observed_frames`)."""
+        core = self.model.module if isinstance(self.model, torch.nn.parallel.DistributedDataParallel) else self.model
+        return int(getattr(core, "observed_frames", self.src_len))
+
+    @property
     def device(self) -> torch.device:
         return self.normalizer.mean.device
 

@@ -661,3 +661,63 @@ def test_position_checkpoints_are_chosen_on_the_scored_actions(h36m, tmp_path):
     cfg.train.epochs, cfg.train.batch_size, cfg.train.tensorboard, cfg.train.device = 1, 128, False, "cpu"
     result = train(cfg, tmp_path / "run", progress=False)
     assert result.score_key == "scored_mean" and set(result.baseline_mae) >= {"mean", "scored_mean"}
+
+
+# --- 5. models that read only their last frames ----------------------------------------------------
+
+def test_a_model_reading_its_last_frames_is_scored_on_the_windows_of_that_input_length(cmu_li_synthetic):
+    """PGBIG's "all" rule has a window for every start of I + O frames: a GCN that reads the last 10
+    of the folder's 50 observed frames is scored on the I = 10 windows (40 more per file, from the
+    start of each file), and LTD's 8 draws, which fix the first predicted frame, stay as they are."""
+    import torch
+
+    from motionpred import models, representations
+    from motionpred.dataset import WindowDataset
+    from motionpred.predict import Predictor
+
+    data = PreparedData(cmu_li_synthetic)
+    src_len, tgt_len, observed = data.src_len, data.tgt_len, 10
+    assert src_len == 50
+    shift = src_len - observed
+    w10 = data.protocol_windows("all", observed)
+    for index, clip in clips_of(data, split="test"):
+        starts = [int(s) for c, s in w10 if c == index]
+        assert starts == [s - shift for s in range(clip["frames"] - (observed + tgt_len) + 1)], clip["name"]
+    assert len(w10) == len(data.protocol_windows("all")) + shift * len(clips_of(data, split="test"))
+    np.testing.assert_array_equal(data.protocol_windows("ltd8", observed), data.protocol_windows("ltd8"))
+
+    # frames before a clip's first are its first frame repeated; the GCN does not read them
+    dset = WindowDataset(data, "test", windows=w10)
+    src, tgt = dset.batch(np.arange(len(w10)))
+    first = [i for i, (c, s) in enumerate(w10) if s == -shift]
+    clip_first = np.stack([np.asarray(data.rotations[data.clips[int(w10[i, 0])]["start"]]).reshape(-1) for i in first])
+    np.testing.assert_array_equal(src[first, :shift + 1].numpy(), np.repeat(clip_first[:, None], shift + 1, 1))
+    torch.manual_seed(0)
+    gcn = models.build("gcn", data.num_joints, 3, src_len, tgt_len, input_frames=observed, hidden=16, num_blocks=1).eval()
+    assert gcn.observed_frames == observed
+    with torch.no_grad():
+        for p in gcn.layer_out.parameters():
+            p.normal_(0, 0.1)
+        x = src[:8].clone()
+        y = gcn(x)
+        x[:, :shift] = torch.randn_like(x[:, :shift])
+        torch.testing.assert_close(gcn(x), y, rtol=0, atol=0)
+
+    # an untrained GCN predicts zero-velocity: its table is zero-velocity's on the I = 10 windows
+    torch.manual_seed(0)
+    model = models.build("gcn", data.num_joints, 3, src_len, tgt_len, input_frames=observed, hidden=16, num_blocks=1)
+    predictor = Predictor(model=model.eval(), representation="aa",
+                          normalizer=representations.Normalizer(data.mean, data.std), num_joints=data.num_joints,
+                          src_len=src_len, tgt_len=tgt_len, fps=data.fps, skeleton=data.skeleton, name="gcn")
+    report = evaluate_protocol(predictor, data)
+    table = report["tables"]["3d-all"]
+    assert report["observed_frames"] == table["observed_frames"] == observed and table["windows"] == len(w10)
+    positions = {i: clip_positions(data, i) for i, _ in clips_of(data, split="test")}
+    errors = zero_velocity_3d(positions, w10 + np.asarray([0, shift]), psk.CMU_JOINTS, observed, tgt_len)
+    actions = np.asarray([data.clips[int(c)]["action"] for c, _ in w10])
+    for k, label in table_frames(protocols.get("cmu-li"), tgt_len):
+        want = np.mean([errors[actions == a].mean(0)[k] for a in set(actions)])
+        assert table["mean"][label] == pytest.approx(want, abs=1e-2), label
+        assert table["zero_velocity"]["mean"][label] == pytest.approx(want, abs=1e-3), label
+    zero = evaluate_protocol(zero_velocity_predictor(data), data)["tables"]["3d-all"]
+    assert zero["observed_frames"] == src_len and zero["windows"] == len(data.protocol_windows("all"))

@@ -26,3 +26,10 @@ class MotionModel(nn.Module):
         self.num_joints, self.joint_dim = num_joints, joint_dim
         self.src_len, self.tgt_len = src_len, tgt_len
         self.features = num_joints * joint_dim  # D
+
+    @property
+    def observed_frames(self) -> int:
+        """How many of the last observed frames the output depends on (src_len unless a model
+        reads fewer): a protocol whose windows depend on the input length (PGBIG's "all" rule)
+        scores a model on the windows of the frames it reads."""
+        return self.src_len

@@ -136,6 +136,10 @@ class GCN(MotionModel):
         nn.init.zeros_(self.layer_out.bias)
         self.skip = nn.Parameter(torch.zeros(tgt_len, self.frames)) if cfg.linear_skip else None  # (T, N)
 
+    @property
+    def observed_frames(self) -> int:
+        return self.frames  # forward reads src[:, -N:] only
+
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # weights trained without the skip have none: a zero one is exactly that model
         if self.skip is not None:
