@@ -416,6 +416,45 @@ def test_gcn_residual_path_is_not_rounded_under_bf16_autocast():
     torch.testing.assert_close(out, src[:, -1:].expand(2, 6, 15), atol=1e-4, rtol=0)
 
 
+@pytest.mark.parametrize("mode", ["train", "eval"])
+def test_gcn_node_major_layers_compute_ltds_function(mode):
+    """forward (node-major activations, the fused batch norm + tanh) against reference_forward
+    (LTD's (B, D, F) layout through nn.BatchNorm1d and torch.tanh), without dropout: the same
+    outputs, gradients and running statistics. The graph convolutions' biases are left out of
+    the gradient check: a per-(node, feature) bias before a batch norm over that batch has zero
+    gradient, and both sides return float32 noise for it."""
+    import copy
+
+    torch.manual_seed(0)
+    model = models.build("gcn", 5, 3, 20, 6, hidden=32, num_blocks=2, input_frames=8, dropout=0.0)
+    for p in model.layer_out.parameters():
+        nn.init.normal_(p, 0, 0.05)
+    for _ in range(2):  # running statistics away from their initial values
+        model.train()(torch.randn(16, 20, 15))
+    reference = copy.deepcopy(model)
+    model.train(mode == "train")
+    reference.train(mode == "train")
+    src = torch.randn(16, 20, 15)
+    out, expected = model(src), reference.reference_forward(src)
+    torch.testing.assert_close(out, expected, atol=1e-5, rtol=1e-5)
+    grad = torch.randn_like(out)
+    out.backward(grad)
+    expected.backward(grad)
+    for (name, p), q in zip(model.named_parameters(), reference.parameters()):
+        if not name.endswith("conv.bias"):
+            torch.testing.assert_close(p.grad, q.grad, atol=1e-5 * q.grad.abs().max().item(), rtol=1e-4, msg=name)
+    for (name, b), c in zip(model.named_buffers(), reference.buffers()):
+        torch.testing.assert_close(b, c, atol=1e-6, rtol=1e-5, msg=name)
+
+
+def test_gcn_tanh_is_torchs():
+    from motionpred.models.gcn import _Tanh
+
+    x = torch.linspace(-12, 12, 10001, dtype=torch.float64, requires_grad=True)
+    torch.testing.assert_close(_Tanh.apply(x.float()), torch.tanh(x.float()), atol=3e-7, rtol=0)
+    assert torch.autograd.gradcheck(_Tanh.apply, (x[::50].detach().requires_grad_(),))
+
+
 def test_gcn_refuses_more_coefficients_than_frames():
     with pytest.raises(ValueError, match="dct_coefficients must be at most input_frames \\+ tgt_len = 16"):
         models.build("gcn", 5, 3, 30, 6, input_frames=10, dct_coefficients=17)

@@ -20,6 +20,12 @@ hidden features. LTD observes 10 frames; ``input_frames`` picks that here too. L
 reconstruction of the observed frames; this model's output is only the T predicted ones, so the
 losses see what the metrics score.
 
+Inside, activations are node-major (D, B, F) rather than LTD's (B, D, F), so that every graph
+convolution is two plain matrix products (`GraphConv`), and each layer's batch norm and tanh are
+one autograd node (`_NodeNormTanh`); the parameters, their names and the function are LTD's
+(`GCN.reference_forward` computes it in LTD's layout with nn.BatchNorm1d and torch.tanh; a test
+holds the two together). Timings: docs/benchmarks.md, "The GCN's training step".
+
 With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 3.18 M parameters
 (the skip adds T x N = 250).
 """
@@ -59,8 +65,42 @@ class Config:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
 
 
+class _Tanh(torch.autograd.Function):
+    """tanh(x) as 2 sigmoid(2x) - 1, saving its output for the backward (1 - y^2).
+
+    The same function to float32 rounding (|difference| < 2.4e-7), but on this CPU torch's tanh
+    kernel is ~14x slower than its sigmoid (9.2 against 0.67 ms for 1.2 M float32 values, one
+    thread; docs/benchmarks.md, "The GCN's training step"), and the GCN applies it 25 times to
+    every window's (nodes x hidden) activations."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        y = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        (y,) = ctx.saved_tensors
+        return grad * (1.0 - y * y)
+
+
+def tanh(x: torch.Tensor) -> torch.Tensor:
+    if not x.is_cpu:
+        return torch.tanh(x)
+    if x.requires_grad and not torch.jit.is_tracing():
+        return _Tanh.apply(x)
+    return torch.sigmoid(x * 2.0) * 2.0 - 1.0  # without a gradient, or traced (ONNX, TorchScript)
+
+
 class GraphConv(nn.Module):
-    """h (B, D, F_in) -> A (h W) + b, (B, D, F_out); A (D, D) and b (D, F_out) learnt per node."""
+    """A (h W) + b on node-major activations: h (D, B, F_in) -> (D, B, F_out); A (D, D) and
+    b (D, F_out) learnt per node.
+
+    Node-major, so that both products are single 2-D matrix products without copies:
+    (D B, F_in) @ (F_in, F_out), then (D, D) @ (D, B F_out). On LTD's window-major layout
+    (B, D, F) the second one needs the activations transposed to (D, B F) and back, twice per
+    layer in the forward and again in the backward."""
 
     def __init__(self, nodes: int, in_features: int, out_features: int):
         super().__init__()
@@ -72,11 +112,71 @@ class GraphConv(nn.Module):
             nn.init.uniform_(p, -bound, bound)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        return torch.matmul(self.adjacency, torch.matmul(h, self.weight)) + self.bias  # (B, D, F_out)
+        nodes, batch, _ = h.shape
+        y = torch.matmul(h.reshape(nodes * batch, -1), self.weight).view(nodes, -1)  # (D, B F_out)
+        return torch.matmul(self.adjacency, y).view(nodes, batch, -1) + self.bias[:, None]  # (D, B, F_out)
+
+    def reference_forward(self, h: torch.Tensor) -> torch.Tensor:
+        """LTD's layout and order: h (B, D, F_in) -> A (h W) + b, (B, D, F_out)."""
+        return torch.matmul(self.adjacency, torch.matmul(h, self.weight)) + self.bias
+
+
+class _NodeNormTanh(torch.autograd.Function):
+    """tanh(BatchNorm(y)) with the batch's statistics, on node-major y (D, B, F): the statistics
+    per (node, feature) over the B windows, as nn.BatchNorm1d(D * F) of LTD's (B, D * F) in
+    training, and tanh as 2 sigmoid(2z) - 1 (see `_Tanh`). One node, so that its backward is a few
+    passes over the activations instead of autograd's dozen (the GCN's training step is mostly
+    such passes between its matrix products). Returns the output and the batch's mean and
+    biased variance (D, 1, F), for the running statistics."""
+
+    @staticmethod
+    def forward(ctx, y: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, eps: float):
+        mean = y.mean(1, keepdim=True)  # (D, 1, F); not torch.var_mean: ~25x slower over this dimension
+        centered = y - mean
+        var = (centered * centered).mean(1, keepdim=True)
+        invstd = torch.rsqrt(var + eps)
+        scale = invstd * weight  # (D, 1, F)
+        out = torch.addcmul(bias, centered, scale).mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)  # tanh
+        ctx.save_for_backward(centered, invstd, weight, out)
+        ctx.mark_non_differentiable(mean, var)
+        return out, mean, var
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor, _mean, _var):
+        centered, invstd, weight, out = ctx.saved_tensors
+        n = centered.shape[1]
+        gz = torch.addcmul(grad, grad, out * out, value=-1.0)  # through tanh: grad (1 - out^2)
+        g_bias = gz.sum(1, keepdim=True)  # (D, 1, F)
+        g_centered = (gz * centered).sum(1, keepdim=True)
+        g_weight = g_centered * invstd
+        # through the normalisation: invstd w (gz - mean(gz) - xhat mean(gz xhat)), xhat = centered invstd
+        g_y = torch.addcmul(gz - g_bias / n, centered, g_centered * (invstd * invstd / n), value=-1.0)
+        g_y.mul_(invstd * weight)
+        return g_y, g_weight, g_bias, None
+
+
+def node_norm_tanh(y: torch.Tensor, norm: nn.BatchNorm1d) -> torch.Tensor:
+    """tanh(nn.BatchNorm1d(D * F)) of LTD's (B, D * F) activations, on node-major y (D, B, F);
+    in training the running statistics are updated as the module does (momentum, the unbiased
+    variance)."""
+    nodes, batch, features = y.shape
+    weight, bias = norm.weight.view(nodes, 1, features), norm.bias.view(nodes, 1, features)
+    if not norm.training:
+        centered = y - norm.running_mean.view(nodes, 1, features)
+        scale = torch.rsqrt(norm.running_var.view(nodes, 1, features) + norm.eps) * weight
+        return tanh(torch.addcmul(bias, centered, scale))
+    out, mean, var = _NodeNormTanh.apply(y, weight, bias, norm.eps)
+    with torch.no_grad():
+        m = norm.momentum
+        norm.running_mean.mul_(1.0 - m).add_(mean.reshape(-1).to(norm.running_mean.dtype), alpha=m)
+        unbiased = var.reshape(-1).to(norm.running_var.dtype) * (batch / max(batch - 1, 1))
+        norm.running_var.mul_(1.0 - m).add_(unbiased, alpha=m)
+        norm.num_batches_tracked += 1
+    return out
 
 
 class GraphLayer(nn.Module):
-    """GraphConv, BatchNorm over node x feature, tanh, dropout: (B, D, F_in) -> (B, D, F_out)."""
+    """GraphConv, BatchNorm over node x feature, tanh, dropout: (D, B, F_in) -> (D, B, F_out)."""
 
     def __init__(self, nodes: int, in_features: int, out_features: int, dropout: float):
         super().__init__()
@@ -85,14 +185,19 @@ class GraphLayer(nn.Module):
         self.p = dropout
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        y = self.conv(h)  # (B, D, F_out)
-        y = self.norm(y.flatten(1)).view_as(y)  # statistics per (node, feature), as LTD
+        y = node_norm_tanh(self.conv(h), self.norm)  # statistics per (node, feature), as LTD
         # layers.dropout: on CPU a quarter of the random draws of nn.Dropout's (see layers.py)
-        return dropout(torch.tanh(y), self.p, self.training)
+        return dropout(y, self.p, self.training)
+
+    def reference_forward(self, h: torch.Tensor) -> torch.Tensor:
+        """LTD's layout: (B, D, F_in) -> (B, D, F_out), through the modules as LTD calls them
+        (no dropout: its random stream is laid out differently)."""
+        y = self.conv.reference_forward(h)
+        return torch.tanh(self.norm(y.flatten(1)).view_as(y))
 
 
 class GraphBlock(nn.Module):
-    """h + GraphLayer(GraphLayer(h)): (B, D, F) -> (B, D, F)."""
+    """h + GraphLayer(GraphLayer(h)): (D, B, F) -> (D, B, F)."""
 
     def __init__(self, nodes: int, features: int, dropout: float):
         super().__init__()
@@ -101,6 +206,9 @@ class GraphBlock(nn.Module):
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         return h + self.second(self.first(h))
+
+    def reference_forward(self, h: torch.Tensor) -> torch.Tensor:
+        return h + self.second.reference_forward(self.first.reference_forward(h))
 
 
 class GCN(MotionModel):
@@ -146,6 +254,20 @@ class GCN(MotionModel):
             state_dict.setdefault(prefix + "skip", torch.zeros_like(self.skip))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
+    def reference_forward(self, src: torch.Tensor) -> torch.Tensor:
+        """The same function in LTD's window-major layout and calls (nn.BatchNorm1d, torch.tanh),
+        without dropout: what `forward` is tested against. src (B, S, D) -> (B, T, D)."""
+        x = src[:, -self.frames:]
+        padded = torch.cat([x, x[:, -1:].expand(-1, self.tgt_len, -1)], dim=1)
+        c = torch.matmul(self.dct, padded).transpose(1, 2)  # (B, D, K)
+        h = self.layer_in.reference_forward(c)
+        for block in self.blocks:
+            h = block.reference_forward(h)
+        out = torch.matmul(self.idct, (c + self.layer_out.reference_forward(h)).transpose(1, 2))  # (B, T, D)
+        if self.skip is not None:
+            out = out + torch.matmul(self.skip, x - x[:, -1:])
+        return out
+
     def forward(self, src: torch.Tensor) -> torch.Tensor:
         """src (B, S, D) -> (B, T, D)."""
         x = src[:, -self.frames:]  # (B, N, D)
@@ -153,12 +275,12 @@ class GCN(MotionModel):
         # the residual path (DCT, the sum, IDCT) stays in the input's precision under autocast:
         # in bfloat16 its rounding alone moves a prediction by about a millimetre
         with torch.autocast(src.device.type, enabled=False):
-            c = torch.matmul(self.dct, padded).transpose(1, 2)  # (B, D, K)
-        h = self.blocks(self.layer_in(c))  # (B, D, hidden)
-        delta = self.layer_out(h)  # (B, D, K)
+            c = torch.matmul(self.dct, padded).permute(2, 0, 1)  # (D, B, K): node-major
+        h = self.blocks(self.layer_in(c.contiguous()))  # (D, B, hidden)
+        delta = self.layer_out(h)  # (D, B, K)
         with torch.autocast(src.device.type, enabled=False):
             c = c + delta.to(c.dtype)
-            out = torch.matmul(self.idct, c.transpose(1, 2))  # (B, T, D)
+            out = torch.matmul(self.idct, c.permute(1, 2, 0))  # (T, K) @ (B, K, D) -> (B, T, D)
             if self.skip is not None:
                 out = out + torch.matmul(self.skip, x - x[:, -1:])  # (T, N) @ (B, N, D)
             return out
