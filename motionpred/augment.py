@@ -80,7 +80,10 @@ class Augmenter:
     """Applies the named augmentations to batches of windows (B, S, J, 3), (B, T, J, 3)."""
 
     def __init__(self, kinds: list[str] | tuple[str, ...], positions: bool, names: list[str] | None = None,
-                 mean_positions: np.ndarray | None = None):
+                 mean_positions: np.ndarray | None = None, observed: int | None = None):
+        # a model that reads only its last `observed` frames trains on windows of observed + T
+        # frames (PreparedData.windows): reversal plays those backwards, not the unread padding
+        self.observed = observed
         unknown = [k for k in kinds if k not in AUGMENTATIONS]
         if unknown:
             raise MotionpredError(f"unknown augmentation {unknown[0]!r}; known: {', '.join(AUGMENTATIONS)}")
@@ -105,7 +108,8 @@ class Augmenter:
         window = torch.cat([src, tgt], dim=1)  # (B, S + T, J, 3)
         if self.reverse:
             pick = torch.from_numpy(rng.random(batch) < 0.5).to(window.device)
-            window[pick] = window[pick].flip(1)
+            first = 0 if self.observed is None else src_len - self.observed
+            window[pick, first:] = window[pick, first:].flip(1)
         if self.mirror:
             pick = torch.from_numpy(rng.random(batch) < 0.5).to(window.device)
             mirrored = window[pick][:, :, self.perm.to(window.device)]  # (b, S + T, J, 3): twins swapped

@@ -1346,20 +1346,28 @@ class PreparedData:
         c = self.clips[index]
         return self.rotations[c["start"]:c["start"] + c["frames"]]
 
-    def windows(self, split: str, stride: int = 1) -> np.ndarray:
+    def windows(self, split: str, stride: int = 1, observed: int | None = None) -> np.ndarray:
         """(N, 2) int64 array of (clip index, start frame) for a split.
 
         Training windows start every `stride` frames, without jumps; validation and test
-        windows are the fixed ones of the evaluation windowing (stride does not apply)."""
+        windows are the fixed ones of the evaluation windowing (stride does not apply). With
+        `observed` < src_len (a model that reads only its last `observed` frames, as LTD's and
+        PGBIG's I = 10), training windows are those of observed + tgt_len frames, as those codes
+        train, so each clip has src_len - observed more; their starts stay in src_len
+        coordinates, down to observed - src_len (see `protocol_windows`)."""
         if split not in SPLITS:
             raise MotionpredError(f"unknown split {split!r}; known: {', '.join(SPLITS)}")
         if split != "train":
             return np.asarray(self.meta["eval_windows"][split], dtype=np.int64).reshape(-1, 2)
-        window = self.src_len + self.tgt_len
+        observed = self.src_len if observed is None else observed
+        if not 1 <= observed <= self.src_len:
+            raise ValueError(f"observed must be in [1, {self.src_len}], got {observed}")
+        window = observed + self.tgt_len
         parts = []
         for index, c in enumerate(self.clips):
             if c["split"] == "train":
-                starts = train_starts(c["frames"], window, np.asarray(c["jump_frames"], dtype=np.int64), stride)
+                jumps = np.asarray(c["jump_frames"], dtype=np.int64)
+                starts = train_starts(c["frames"], window, jumps, stride) - (self.src_len - observed)
                 parts.append(np.stack([np.full_like(starts, index), starts], -1))
         return np.concatenate(parts) if parts else np.zeros((0, 2), dtype=np.int64)
 

@@ -341,16 +341,21 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                          scale=normalizer.std.cpu().numpy()).to(device)
     source = window_source(rep)
 
-    train_set = WindowDataset(data, "train", stride=cfg.data.train_stride, source=source)
+    # a model that reads only its last frames (the gcn's input_frames) trains on the windows of
+    # that length, as LTD and PGBIG do: more of them, from every clip's first frames too
+    observed = predictor.observed_frames
+    train_set = WindowDataset(data, "train", source=source,
+                              windows=data.windows("train", cfg.data.train_stride, observed))
     if cfg.data.train_fraction < 1.0:
         keep = np_rng.choice(len(train_set), int(len(train_set) * cfg.data.train_fraction), replace=False)
         train_set.index = train_set.index[np.sort(keep)]
     if len(train_set) == 0:
-        raise MotionpredError(f"{data.root}: no training windows of {data.src_len + data.tgt_len} frames")
+        raise MotionpredError(f"{data.root}: no training windows of {observed + data.tgt_len} frames")
     val_set = WindowDataset(data, "validation", source=source)
     augmenter = Augmenter(cfg.data.augment_kinds(), positions,
                           names=[data.skeleton.names[j] for j in data.xyz_joints] if positions else None,
-                          mean_positions=normalizer.mean.reshape(-1, 3).cpu().numpy() if positions else None)
+                          mean_positions=normalizer.mean.reshape(-1, 3).cpu().numpy() if positions else None,
+                          observed=observed if observed < data.src_len else None)
     if len(val_set) == 0:
         log.warning("no validation windows: best.pt follows the training loss")
 

@@ -77,6 +77,19 @@ def test_reverse_plays_the_whole_window_backwards():
     torch.testing.assert_close(out[~picks], window[~picks])
 
 
+def test_reverse_of_a_model_reading_its_last_frames_leaves_the_unread_ones():
+    """With observed = 2 of the 4 observed frames the window read is its last 2 + 5 frames: those
+    are played backwards, the first 2 (padding the model never reads) stay where they are."""
+    _, _, window = _positions()
+    aug = augment.Augmenter(["reverse"], positions=False, observed=2)
+    picks = np.random.default_rng(5).random(len(window)) < 0.5
+    src, tgt = aug(window[:, :4].clone(), window[:, 4:].clone(), np.random.default_rng(5))
+    out = torch.cat([src, tgt], 1)
+    torch.testing.assert_close(out[picks][:, 2:], window[picks][:, 2:].flip(1))
+    torch.testing.assert_close(out[:, :2], window[:, :2])
+    torch.testing.assert_close(out[~picks], window[~picks])
+
+
 def test_no_augmentation_returns_the_batch_unchanged():
     _, _, window = _positions()
     aug = augment.Augmenter([], positions=False)

@@ -61,6 +61,15 @@ def test_windows_and_jump_filter(layout, tmp_path):
     assert len(data.windows("validation")) == 2 * 2
     strided = data.windows("train", stride=10)
     assert strided[:, 1].tolist() == list(range(0, 57, 10)) * 2
+    # a model that reads its last 20 of the 120 observed frames: windows of 20 + 24 frames, starts
+    # in 120-frame coordinates from -100; running_1 keeps the short windows that miss its jump
+    short = data.windows("train", observed=20)
+    walking = [int(s) for c, s in short if data.clips[c]["name"].startswith("train/walking")]
+    assert walking == list(range(-100, 200 - 44 - 100 + 1)) * 2
+    running = [int(s) + 100 for c, s in short if data.clips[c]["name"] == "train/running/running_1"]
+    assert running and all(s + 44 - 1 <= 100 or s > 100 for s in running)  # no window holds 100 -> 101
+    assert len(running) == (100 - 44 + 1 + 1) + (200 - 44 - 101 + 1)  # starts 0..57 and 101..156
+    np.testing.assert_array_equal(data.windows("train", observed=120), kept)
 
 
 def test_window_dataset_returns_the_file_values(layout, tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +58,25 @@ def test_train_writes_metrics_and_loadable_checkpoints(tiny_prepared, tmp_path):
     predictor = Predictor.from_checkpoint(tmp_path / "run" / "best.pt")
     out = predictor.predict(torch.zeros(3, 20, 38, 3))
     assert out.shape == (3, 8, 38, 3) and torch.isfinite(out).all()
+
+
+def test_a_model_reading_its_last_frames_trains_on_the_windows_of_that_length(tiny_prepared, tmp_path, caplog):
+    """The gcn with input_frames 8 of the 20 observed frames trains on windows of 8 + 8 frames,
+    as LTD and PGBIG do (12 more per training clip at stride 1); other models on 20 + 8."""
+    import logging
+
+    from motionpred.dataset import PreparedData
+
+    data = PreparedData(tiny_prepared)
+    short, full = data.windows("train", 4, observed=8), data.windows("train", 4)
+    assert len(short) > len(full)
+    cfg = config(tiny_prepared, "gcn", epochs=1)
+    cfg.model.params = {"hidden": 8, "num_blocks": 1, "input_frames": 8}
+    with caplog.at_level(logging.INFO, logger="motionpred.train"):
+        train(cfg, tmp_path / "gcn", progress=False)
+        train(config(tiny_prepared, "mlp", epochs=1), tmp_path / "mlp", progress=False)
+    counts = [int(m.group(1)) for m in re.finditer(r"(\d+) training windows", caplog.text)]
+    assert counts == [len(short), len(full)], caplog.text
 
 
 @pytest.mark.parametrize("model", ["st_attention", "mlp"])

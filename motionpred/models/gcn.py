@@ -16,7 +16,9 @@ LTD's choices kept: the padded input (the residual's starting point is then "sta
 padded sequence is the zero-velocity prediction), a fully learnt adjacency
 (initialised uniform in +-1/sqrt(F_out), like the weights), BatchNorm over node x feature,
 tanh, dropout after every graph convolution, 12 residual blocks of two graph convolutions, 256
-hidden features. LTD observes 10 frames; ``input_frames`` picks that here too. LTD also fits the
+hidden features. LTD observes 10 frames; ``input_frames`` picks that here too, and the model
+reports it as `observed_frames`, so it trains on windows of input_frames + T frames as LTD and
+PGBIG do, and a protocol scores it on that length's windows (PGBIG's "all" rule). LTD also fits the
 reconstruction of the observed frames; this model's output is only the T predicted ones, so the
 losses see what the metrics score.
 
