@@ -70,10 +70,10 @@ class Config:
 class _Tanh(torch.autograd.Function):
     """tanh(x) as 2 sigmoid(2x) - 1, saving its output for the backward (1 - y^2).
 
-    The same function to float32 rounding (|difference| < 2.4e-7), but on this CPU torch's tanh
-    kernel is ~14x slower than its sigmoid (9.2 against 0.67 ms for 1.2 M float32 values, one
-    thread; docs/benchmarks.md, "The GCN's training step"), and the GCN applies it 25 times to
-    every window's (nodes x hidden) activations."""
+    The same function to float32 rounding (|difference| < 3e-7), but torch's CPU tanh kernel is
+    an order of magnitude slower than its sigmoid (measured in docs/benchmarks.md, "The GCN's
+    training step"), and the GCN applies it 25 times to every window's (nodes x hidden)
+    activations."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor) -> torch.Tensor:
@@ -133,7 +133,7 @@ class _NodeNormTanh(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, y: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, eps: float):
-        mean = y.mean(1, keepdim=True)  # (D, 1, F); not torch.var_mean: ~25x slower over this dimension
+        mean = y.mean(1, keepdim=True)  # (D, 1, F); not torch.var_mean, far slower over this dimension
         centered = y - mean
         var = (centered * centered).mean(1, keepdim=True)
         invstd = torch.rsqrt(var + eps)
