@@ -26,9 +26,10 @@ cells' records (`claim_grid.run_grid`; the queue is Optuna's, as for `motionpred
 
 renders a report again from a results JSON (to standard output without --out).
 
-The issue-12 grid (both settings, paper-faithful and motionpred's, on cmu60 and cmu-li; about 80
-and 87 minutes, one core each, so both together fit 120 minutes on a 2-core CPU; measured per-cell
-times in the grid files' descriptions). From the repository root, with MOTIONPRED_DATA the data:
+The issue-12 grid (both settings, paper-faithful and motionpred's, on cmu60 and cmu-li, in
+bfloat16 autocast; one core each, so both together fit 120 minutes on a 2-core CPU: measured
+times in docs/benchmarks.md and each report's header). From the repository root, with
+MOTIONPRED_DATA the data:
 
     motionpred prepare $MOTIONPRED_DATA/cmu-expmap --out prepared/cmu60
     motionpred prepare $MOTIONPRED_DATA/cmu-expmap --protocol cmu-li --out prepared/cmu-li
