@@ -32,7 +32,8 @@ needs_optuna = pytest.mark.skipif(optuna is None, reason="optuna is not installe
 EPOCHS = 2
 SLUGS = ["num_blocks-1_optim.lr-0.001", "num_blocks-1_optim.lr-0.003", "num_blocks-2_optim.lr-0.001",
          "num_blocks-2_optim.lr-0.003"]
-HEARTBEAT_S = 1  # a killed worker's combination is taken up after 3 s
+HEARTBEAT_S = 3  # a killed worker's combination is taken up after 9 s (3 missed heartbeats): slack for a loaded
+# machine, where a live worker's heartbeat can come seconds late
 WORKER_TIMEOUT_S = 120
 # The fields of a summary that are the run's, not the grid's: its wall time and its speed.
 PER_RUN = ("run_minutes", "windows_per_s")
