@@ -38,10 +38,15 @@ class Predictor:
         return self
 
     @property
+    def core(self) -> torch.nn.Module:
+        """The model itself, unwrapped from DistributedDataParallel when training wrapped it."""
+        ddp = torch.nn.parallel.DistributedDataParallel
+        return self.model.module if isinstance(self.model, ddp) else self.model
+
+    @property
     def observed_frames(self) -> int:
         """The last observed frames the model reads (`MotionModel.observed_frames`)."""
-        core = self.model.module if isinstance(self.model, torch.nn.parallel.DistributedDataParallel) else self.model
-        return int(getattr(core, "observed_frames", self.src_len))
+        return int(getattr(self.core, "observed_frames", self.src_len))
 
     @property
     def device(self) -> torch.device:
@@ -60,8 +65,7 @@ class Predictor:
         """(B, S, J, 3) radians -> (B, T, D) de-normalised predicted features (float32)."""
         x = self.encode(src_aa)
         kwargs = {}
-        core = self.model.module if isinstance(self.model, torch.nn.parallel.DistributedDataParallel) else self.model
-        if getattr(core, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
+        if getattr(self.core, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
             kwargs = {"tgt": self.encode(tgt_aa), "teacher_forcing_ratio": teacher_forcing_ratio}
         weights = next(self.model.parameters(), None)
         if weights is not None and weights.dtype != x.dtype:  # a model cast by `inference_copy`
