@@ -420,9 +420,7 @@ def test_gcn_residual_path_is_not_rounded_under_bf16_autocast():
 def test_gcn_node_major_layers_compute_ltds_function(mode):
     """forward (node-major activations, the fused batch norm + tanh) against reference_forward
     (LTD's (B, D, F) layout through nn.BatchNorm1d and torch.tanh), without dropout: the same
-    outputs, gradients and running statistics. The graph convolutions' biases are left out of
-    the gradient check: a per-(node, feature) bias before a batch norm over that batch has zero
-    gradient, and both sides return float32 noise for it."""
+    outputs, gradients and running statistics."""
     import copy
 
     torch.manual_seed(0)
@@ -441,8 +439,7 @@ def test_gcn_node_major_layers_compute_ltds_function(mode):
     out.backward(grad)
     expected.backward(grad)
     for (name, p), q in zip(model.named_parameters(), reference.parameters()):
-        if not name.endswith("conv.bias"):
-            torch.testing.assert_close(p.grad, q.grad, atol=1e-5 * q.grad.abs().max().item(), rtol=1e-4, msg=name)
+        torch.testing.assert_close(p.grad, q.grad, atol=1e-5 * q.grad.abs().max().item(), rtol=1e-4, msg=name)
     for (name, b), c in zip(model.named_buffers(), reference.buffers()):
         torch.testing.assert_close(b, c, atol=1e-6, rtol=1e-5, msg=name)
 
@@ -461,10 +458,38 @@ def test_gcn_refuses_more_coefficients_than_frames():
 
 
 def test_gcn_default_parameter_count_is_ltd_sized():
-    """LTD's CMU 3D sizes (25 joints x 3, 10 + 25 frames, 12 blocks of 256): 3.18 M parameters,
-    nearly all in the 25 graph convolutions' 256 x 256 weights and 75 x 75 adjacencies."""
+    """LTD's CMU 3D sizes (25 joints x 3, 10 + 25 frames, 12 blocks of 256): LTD's 3.18 M
+    parameters less the 24 x 75 x 256 of the biases its batch norms cancel, nearly all in the
+    25 graph convolutions' 256 x 256 weights and 75 x 75 adjacencies."""
     count = parameter_count(models.build("gcn", 25, 3, 50, 25))
-    assert 3.0e6 <= count <= 3.3e6, count
+    assert count == 3_179_659 - 25 * 75 * 256, count  # LTD: 3,179,659; the input layer and 24 in blocks
+
+
+def test_gcn_loads_a_state_dict_with_the_cancelled_biases_to_the_same_function():
+    """An LTD-layout state dict (every graph convolution with a bias, as checkpoints saved before
+    the biases were dropped) loads strictly, and the model computes what that model computed
+    (LTD's layout and modules, the bias added before every batch norm) in eval, with the
+    running statistics."""
+    import copy
+
+    torch.manual_seed(0)
+    model = models.build("gcn", 5, 3, 20, 6, hidden=16, num_blocks=2, input_frames=8, dropout=0.0)
+    for _ in range(2):  # running statistics away from their initial values
+        model.train()(torch.randn(16, 20, 15))
+    for p in model.layer_out.parameters():
+        nn.init.normal_(p, 0, 0.05)
+    ltd = copy.deepcopy(model)
+    layers = [m for m in ltd.modules() if hasattr(m, "norm")]
+    assert len(layers) == 5
+    with torch.no_grad():
+        for layer in layers:  # a trained LTD layer: a bias, and a running mean that tracked y + b
+            layer.conv.bias = nn.Parameter(torch.randn(5 * 3, 16))
+            layer.norm.running_mean += layer.conv.bias.reshape(-1)
+    src = torch.randn(4, 20, 15)
+    loaded = models.build("gcn", 5, 3, 20, 6, hidden=16, num_blocks=2, input_frames=8, dropout=0.0)
+    loaded.load_state_dict(ltd.state_dict())  # strict
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.eval()(src), ltd.eval().reference_forward(src), atol=1e-5, rtol=1e-5)
 
 
 # -- registry ------------------------------------------------------------------------------------

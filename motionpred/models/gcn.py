@@ -24,12 +24,14 @@ losses see what the metrics score.
 
 Inside, activations are node-major (D, B, F) rather than LTD's (B, D, F), so that every graph
 convolution is two plain matrix products (`GraphConv`), and each layer's batch norm and tanh are
-one autograd node (`_NodeNormTanh`); the parameters, their names and the function are LTD's
-(`GCN.reference_forward` computes it in LTD's layout with nn.BatchNorm1d and torch.tanh; a test
-holds the two together). Timings: docs/benchmarks.md, "The GCN's training step".
+one autograd node (`_NodeNormTanh`); the function and the parameters' names are LTD's, less the
+graph convolutions' biases before a batch norm, which it cancels (`GraphLayer`; LTD-layout state
+dicts still load). `GCN.reference_forward` computes the function in LTD's layout with
+nn.BatchNorm1d and torch.tanh; a test holds the two together. Timings: docs/benchmarks.md, "The
+GCN's training step".
 
-With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 3.18 M parameters
-(the skip adds T x N = 250).
+With D = 75 (25 joints x 3), N = 10, T = 25 and the defaults it has 2.70 M parameters (LTD's
+layout: 3.18 M, 0.48 M of them those biases; the skip adds T x N = 250).
 """
 
 import math
@@ -97,30 +99,33 @@ def tanh(x: torch.Tensor) -> torch.Tensor:
 
 class GraphConv(nn.Module):
     """A (h W) + b on node-major activations: h (D, B, F_in) -> (D, B, F_out); A (D, D) and
-    b (D, F_out) learnt per node.
+    b (D, F_out) learnt per node (bias=False: no b).
 
     Node-major, so that both products are single 2-D matrix products without copies:
     (D B, F_in) @ (F_in, F_out), then (D, D) @ (D, B F_out). On LTD's window-major layout
     (B, D, F) the second one needs the activations transposed to (D, B F) and back, twice per
     layer in the forward and again in the backward."""
 
-    def __init__(self, nodes: int, in_features: int, out_features: int):
+    def __init__(self, nodes: int, in_features: int, out_features: int, bias: bool = True):
         super().__init__()
         self.weight = nn.Parameter(torch.empty(in_features, out_features))
         self.adjacency = nn.Parameter(torch.empty(nodes, nodes))
-        self.bias = nn.Parameter(torch.empty(nodes, out_features))
+        self.bias = nn.Parameter(torch.empty(nodes, out_features)) if bias else None
         bound = 1.0 / math.sqrt(out_features)  # LTD's initialisation of all three
         for p in (self.weight, self.adjacency, self.bias):
-            nn.init.uniform_(p, -bound, bound)
+            if p is not None:
+                nn.init.uniform_(p, -bound, bound)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         nodes, batch, _ = h.shape
         y = torch.matmul(h.reshape(nodes * batch, -1), self.weight).view(nodes, -1)  # (D, B F_out)
-        return torch.matmul(self.adjacency, y).view(nodes, batch, -1) + self.bias[:, None]  # (D, B, F_out)
+        y = torch.matmul(self.adjacency, y).view(nodes, batch, -1)  # (D, B, F_out)
+        return y if self.bias is None else y + self.bias[:, None]
 
     def reference_forward(self, h: torch.Tensor) -> torch.Tensor:
         """LTD's layout and order: h (B, D, F_in) -> A (h W) + b, (B, D, F_out)."""
-        return torch.matmul(self.adjacency, torch.matmul(h, self.weight)) + self.bias
+        y = torch.matmul(self.adjacency, torch.matmul(h, self.weight))
+        return y if self.bias is None else y + self.bias
 
 
 class _NodeNormTanh(torch.autograd.Function):
@@ -133,6 +138,7 @@ class _NodeNormTanh(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, y: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, eps: float):
+        y = y.float()  # a bfloat16 product (under autocast) is normalised in float32; no copy otherwise
         mean = y.mean(1, keepdim=True)  # (D, 1, F); not torch.var_mean, far slower over this dimension
         centered = y - mean
         var = (centered * centered).mean(1, keepdim=True)
@@ -164,7 +170,7 @@ def node_norm_tanh(y: torch.Tensor, norm: nn.BatchNorm1d) -> torch.Tensor:
     nodes, batch, features = y.shape
     weight, bias = norm.weight.view(nodes, 1, features), norm.bias.view(nodes, 1, features)
     if not norm.training:
-        centered = y - norm.running_mean.view(nodes, 1, features)
+        centered = y.float() - norm.running_mean.view(nodes, 1, features)
         scale = torch.rsqrt(norm.running_var.view(nodes, 1, features) + norm.eps) * weight
         return tanh(torch.addcmul(bias, centered, scale))
     out, mean, var = _NodeNormTanh.apply(y, weight, bias, norm.eps)
@@ -178,13 +184,26 @@ def node_norm_tanh(y: torch.Tensor, norm: nn.BatchNorm1d) -> torch.Tensor:
 
 
 class GraphLayer(nn.Module):
-    """GraphConv, BatchNorm over node x feature, tanh, dropout: (D, B, F_in) -> (D, B, F_out)."""
+    """GraphConv, BatchNorm over node x feature, tanh, dropout: (D, B, F_in) -> (D, B, F_out).
+
+    The graph convolution has no bias, unlike LTD's: a bias per (node, feature) before a batch
+    norm over the batch per (node, feature) is cancelled by the mean subtraction in training
+    (gradient exactly zero; it only shifts the running mean), so it is dead weight and a pass over
+    the activations. A state dict that has one (an earlier checkpoint, LTD's layout) is loaded by
+    moving it into the running mean, which leaves the function unchanged in eval too."""
 
     def __init__(self, nodes: int, in_features: int, out_features: int, dropout: float):
         super().__init__()
-        self.conv = GraphConv(nodes, in_features, out_features)
+        self.conv = GraphConv(nodes, in_features, out_features, bias=False)
         self.norm = nn.BatchNorm1d(nodes * out_features)
         self.p = dropout
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        bias = state_dict.pop(prefix + "conv.bias", None)
+        mean = state_dict.get(prefix + "norm.running_mean")
+        if bias is not None and mean is not None:
+            state_dict[prefix + "norm.running_mean"] = mean - bias.reshape(-1).to(mean.dtype)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         y = node_norm_tanh(self.conv(h), self.norm)  # statistics per (node, feature), as LTD
