@@ -62,8 +62,9 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # padded with the last to 35, all 35 DCT coefficients, 12 blocks of 256 hidden, the position
 # loss, gradient norm clipped at 1; but dropout 0.1 (LTD: 0.5, PGBIG: 0.3; 0.1 had the lowest
 # validation error of the three in 4-epoch runs, docs/benchmarks.md "The GCN on cmu-li"), Adam
-# lr 1e-3 with batch 64 and a cosine schedule to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96
-# a epoch, 50 epochs) and bf16 autocast, so that about 40 epochs fit in the CPU hour.
+# lr 3e-3 with batch 64 and a cosine schedule to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96
+# a epoch, 50 epochs; PGBIG: 5e-3; 3e-3 had the lowest validation error of 1e-3, 3e-3, 5e-3 and
+# 1e-2 in 5-epoch runs, same section) and bf16 autocast, so that about 25 epochs fit in the CPU hour.
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
