@@ -459,7 +459,7 @@ def test_gcn_refuses_more_coefficients_than_frames():
 
 def test_gcn_default_parameter_count_is_ltd_sized():
     """LTD's CMU 3D sizes (25 joints x 3, 10 + 25 frames, 12 blocks of 256): LTD's 3.18 M
-    parameters less the 24 x 75 x 256 of the biases its batch norms cancel, nearly all in the
+    parameters less the 25 x 75 x 256 of the biases its batch norms cancel, nearly all in the
     25 graph convolutions' 256 x 256 weights and 75 x 75 adjacencies."""
     count = parameter_count(models.build("gcn", 25, 3, 50, 25))
     assert count == 3_179_659 - 25 * 75 * 256, count  # LTD: 3,179,659; the input layer and 24 in blocks
