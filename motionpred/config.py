@@ -117,6 +117,7 @@ class Config:
         _check_model(self.model, check)
         check.choice("loss.base", self.loss.base, losses.BASE_LOSSES)
         check.choice("loss.space", self.loss.space, losses.BASE_SPACES)
+        check.number("loss.observed", self.loss.observed, at_least=0)
         if self.loss.space == "zscore" and self.loss.base not in ("mse", "l1", "smooth_l1"):
             check.fail("loss.space", "values for the geodesic and mpjpe losses (zscore is for mse, l1, smooth_l1)",
                        self.loss.space)

@@ -82,6 +82,10 @@ class LossConfig:
     outlier: TermConfig | None = None  # the paper's percentile-bound term
     deviation: TermConfig | None = None  # the paper's mean/std term
     match: TermConfig | None = None  # velocity/acceleration against the ground truth's (siMLPe's velocity loss)
+    # weight of the base loss on the model's reconstruction of the observed frames it reads, added
+    # to the base loss on the prediction (LTD and PGBIG fit both; LTD's equal weight per frame is
+    # N / T = 0.4 here); only for models with `forward_observed` (the gcn)
+    observed: float = 0.0
 
 
 def parse_loss(spec: str) -> LossConfig:
@@ -96,13 +100,22 @@ def parse_loss(spec: str) -> LossConfig:
                               f"(or a preset: {', '.join(PRESETS)})")
     cfg = LossConfig(base=base)
     for item in filter(None, (a.strip() for a in base_args.split(","))):
-        key, eq, value = item.partition("=")
-        if key.strip() != "space" or not eq:
-            raise MotionpredError(f"base loss {base!r}: expected space=values or space=zscore, got {item!r}")
-        if value.strip() not in BASE_SPACES:
+        key, eq, value = (x.strip() for x in item.partition("="))
+        if key not in ("space", "observed") or not eq:
+            raise MotionpredError(f"base loss {base!r}: expected space=values, space=zscore or observed=WEIGHT, "
+                                  f"got {item!r}")
+        if key == "observed":
+            try:
+                cfg.observed = float(value)
+            except ValueError:
+                raise MotionpredError(f"base loss {base!r}: observed must be a number, got {value!r}") from None
+            if not cfg.observed >= 0:
+                raise MotionpredError(f"base loss {base!r}: observed must be >= 0, got {value!r}")
+            continue
+        if value not in BASE_SPACES:
             raise MotionpredError(f"base loss {base!r}: space must be one of {', '.join(BASE_SPACES)}, "
-                                  f"got {value.strip()!r}")
-        cfg.space = value.strip()
+                                  f"got {value!r}")
+        cfg.space = value
     for part in parts[1:]:
         name, _, args = part.partition(":")
         if name not in TERMS:
@@ -142,7 +155,9 @@ def set_term_value(term: TermConfig, key: str, value, where: str = "loss term") 
 
 def loss_spec(cfg: LossConfig) -> str:
     """The spec string of a LossConfig (its inverse), showing only non-default keys."""
-    out = [cfg.base if cfg.space == "values" else f"{cfg.base}:space={cfg.space}"]
+    args = ([] if cfg.space == "values" else [f"space={cfg.space}"]) + \
+        ([f"observed={_fmt(float(cfg.observed))}"] if cfg.observed else [])
+    out = [f"{cfg.base}:{','.join(args)}" if args else cfg.base]
     default = TermConfig()
     for name in TERMS:
         term = getattr(cfg, name)
@@ -281,10 +296,15 @@ class MotionLoss(torch.nn.Module):
         tgt_r = representations.decode_rotmat(tgt_feats, self.representation, self.num_joints)
         return rotations.geodesic_angle(pred_r, tgt_r).mean()
 
-    def forward(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor, src_feats: torch.Tensor
-                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """pred_feats, tgt_feats (B, T, D), src_feats (B, S, D): de-normalised representation values."""
+    def forward(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor, src_feats: torch.Tensor,
+                recon_feats: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """pred_feats, tgt_feats (B, T, D), src_feats (B, S, D): de-normalised representation values;
+        recon_feats (B, N, D): the model's reconstruction of the last N observed frames, fitted with
+        weight ``cfg.observed`` (given exactly when that weight is not 0)."""
         parts = {self.cfg.base: self.base_loss(pred_feats, tgt_feats)}
+        if recon_feats is not None:
+            parts["observed"] = self.cfg.observed * self.base_loss(
+                recon_feats, src_feats[:, src_feats.shape[1] - recon_feats.shape[1]:])
         if self.terms:
             pred_aa = representations.decode(pred_feats, self.representation, self.num_joints)  # (B, T, J, 3)
             src_aa = representations.decode(src_feats[:, -2:], self.representation, self.num_joints)

@@ -61,8 +61,10 @@ class Predictor:
         return self.normalizer.denormalize(out)
 
     def forward_features(self, src_aa: torch.Tensor, tgt_aa: torch.Tensor | None = None,
-                         teacher_forcing_ratio: float = 0.0, autocast_bf16: bool = False) -> torch.Tensor:
-        """(B, S, J, 3) radians -> (B, T, D) de-normalised predicted features (float32)."""
+                         teacher_forcing_ratio: float = 0.0, autocast_bf16: bool = False,
+                         observed: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """(B, S, J, 3) radians -> (B, T, D) de-normalised predicted features (float32); with
+        observed, (the reconstruction of the observed frames the model reads (B, N, D), those)."""
         x = self.encode(src_aa)
         kwargs = {}
         if getattr(self.core, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
@@ -71,6 +73,9 @@ class Predictor:
         if weights is not None and weights.dtype != x.dtype:  # a model cast by `inference_copy`
             x = x.to(weights.dtype)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=autocast_bf16):
+            if observed:
+                recon, y = self.model(x, observed=True)
+                return self.decode(recon.float()), self.decode(y.float())
             y = self.model(x, **kwargs)
         return self.decode(y.float())
 

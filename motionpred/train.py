@@ -359,6 +359,10 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     if len(val_set) == 0:
         log.warning("no validation windows: best.pt follows the training loss")
 
+    fit_observed = cfg.loss.observed > 0
+    if fit_observed and not model.reconstructs_observed:
+        raise MotionpredError(f"loss.observed: model {cfg.model.name!r} does not reconstruct the observed "
+                              "frames (the gcn does); leave it at 0")
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
     horizons = default_horizons(data.tgt_len)
@@ -458,8 +462,11 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     if budget_s:
                         share = max(share, clock / budget_s)
                     ratio = max(0.0, 1.0 - share / t.teacher_forcing_until)
-                pred = train_predictor.forward_features(src, tgt, ratio, autocast_bf16=t.bf16)  # (B, T, D)
-                loss, parts = loss_fn(pred, representations.encode(tgt, rep), representations.encode(src, rep))
+                if fit_observed:
+                    recon, pred = train_predictor.forward_features(src, autocast_bf16=t.bf16, observed=True)
+                else:
+                    recon, pred = None, train_predictor.forward_features(src, tgt, ratio, autocast_bf16=t.bf16)
+                loss, parts = loss_fn(pred, representations.encode(tgt, rep), representations.encode(src, rep), recon)
                 # rank 0's clock and any rank's non-finite loss, on every rank (one collective)
                 clock, bad = distributed.sync_step(time.perf_counter() - start_time, not bool(torch.isfinite(loss)),
                                                    world, device)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from motionpred import kinematics, losses, representations
+from motionpred import kinematics, losses, models, representations
 from motionpred.config import Config
 from motionpred.dataset import PreparedData, WindowDataset, prepare_protocol
 from motionpred.errors import MotionpredError
@@ -118,3 +118,43 @@ def test_a_position_model_trains_selects_on_validation_mpjpe_and_beats_nothing_a
     zero = validation_mpjpe(zero_velocity_predictor(h36m, "xyz"), val, h36m)
     assert result.baseline_mae == pytest.approx(zero)
     assert math.isfinite(result.best_mae["mean"])
+
+
+def test_the_observed_frames_loss_fits_the_gcns_reconstruction_of_what_it_reads(h36m, tmp_path):
+    """loss.observed (LTD's and PGBIG's loss over the whole N + T trajectory): the gcn returns its
+    reconstruction of the N frames it reads, the loss adds the base loss on them with the weight,
+    and a model without a reconstruction refuses the option by name."""
+    model = models.build("gcn", 4, 3, 12, 5, hidden=8, num_blocks=1, input_frames=6)
+    torch.nn.init.normal_(model.layer_out.weight, 0.0, 0.1)  # zero at the start: zero-velocity
+    model.eval()
+    src = torch.randn(3, 12, 12)
+    with torch.no_grad():
+        recon, pred = model(src, observed=True)
+        assert recon.shape == (3, 6, 12)
+        torch.testing.assert_close(pred, model(src), atol=0, rtol=0)
+        # the whole trajectory is the IDCT of the coefficients: recon and pred are its two parts
+        assert not torch.allclose(recon, src[:, -6:], atol=1e-3)
+        untrained = models.build("gcn", 4, 3, 12, 5, hidden=8, num_blocks=1, input_frames=6).eval()
+        torch.testing.assert_close(untrained(src, observed=True)[0], src[:, -6:], atol=1e-5, rtol=0)
+
+    cfg = losses.parse_loss("mpjpe:observed=0.4")
+    assert cfg.observed == 0.4 and losses.parse_loss(losses.loss_spec(cfg)) == cfg
+    fn = losses.MotionLoss(cfg, {}, "xyz", 4)
+    tgt = torch.randn(3, 5, 12)
+    total, parts = fn(pred, tgt, src, recon)
+    expected = (recon - src[:, -6:]).reshape(3, 6, 4, 3).norm(dim=-1).mean()
+    torch.testing.assert_close(parts["observed"], 0.4 * expected)
+    torch.testing.assert_close(total, parts["mpjpe"] + parts["observed"])
+    with pytest.raises(MotionpredError, match="observed must be >= 0"):
+        losses.parse_loss("mpjpe:observed=-1")
+
+    base = {"data": {"path": str(h36m.root), "representation": "xyz", "train_stride": 5},
+            "loss": {"base": "mpjpe", "observed": 0.4},
+            "train": {"epochs": 1, "batch_size": 64, "tensorboard": False}}
+    result = train(Config.from_dict({**base, "model": {"name": "gcn", "params": {"hidden": 16, "num_blocks": 1}}}),
+                   tmp_path / "gcn", progress=False)
+    record = json.loads((tmp_path / "gcn" / "metrics.jsonl").read_text().splitlines()[0])
+    assert record["train_parts"]["observed"] > 0 and math.isfinite(result.best_mae["mean"])
+    with pytest.raises(MotionpredError, match="loss.observed: model 'mlp' does not reconstruct"):
+        train(Config.from_dict({**base, "model": {"name": "mlp", "params": {"num_blocks": 2}}}),
+              tmp_path / "mlp", progress=False)

@@ -19,6 +19,9 @@ class MotionModel(nn.Module):
 
     config_type: ClassVar[type]
     teacher_forcing: ClassVar[bool] = False  # forward also takes (tgt, teacher_forcing_ratio)
+    # forward also takes observed=True, and then returns (the reconstruction of the last
+    # `observed_frames` observed frames (B, N, D), the prediction (B, T, D))
+    reconstructs_observed: ClassVar[bool] = False
 
     def __init__(self, num_joints: int, joint_dim: int, src_len: int, tgt_len: int, **hparams):
         super().__init__()

@@ -11,6 +11,7 @@ frames x (B, N, D):
     c' = cᵀ + A_out h W_out                       residual in the DCT domain
     out = (IDCT_K · c')[N:] + L (x - x_N)         the T frames after the observed ones, plus a
                                                   learnt linear map L (T, N) of the observed ones
+                                                  ((IDCT_K · c')[:N]: their reconstruction)
 
 LTD's choices kept: the padded input (the residual's starting point is then "stand still": the
 padded sequence is the zero-velocity prediction), a fully learnt adjacency
@@ -18,9 +19,10 @@ padded sequence is the zero-velocity prediction), a fully learnt adjacency
 tanh, dropout after every graph convolution, 12 residual blocks of two graph convolutions, 256
 hidden features. LTD observes 10 frames; ``input_frames`` picks that here too, and the model
 reports it as `observed_frames`, so it trains on windows of input_frames + T frames as LTD and
-PGBIG do, and a protocol scores it on that length's windows (PGBIG's "all" rule). LTD also fits the
-reconstruction of the observed frames; this model's output is only the T predicted ones, so the
-losses see what the metrics score.
+PGBIG do, and a protocol scores it on that length's windows (PGBIG's "all" rule). LTD and PGBIG
+also fit the network's reconstruction of the observed frames (the first N of the N + T it
+outputs): ``forward(src, observed=True)`` returns it beside the prediction, for the loss's
+``observed`` weight (off by default: the losses then see what the metrics score).
 
 Inside, activations are node-major (D, B, F) rather than LTD's (B, D, F), so that every graph
 convolution is two plain matrix products (`GraphConv`), and each layer's batch norm and tanh are
@@ -239,6 +241,7 @@ class GCN(MotionModel):
     """
 
     config_type: ClassVar[type] = Config
+    reconstructs_observed: ClassVar[bool] = True
 
     def __init__(self, num_joints: int, joint_dim: int, src_len: int, tgt_len: int, **hparams):
         super().__init__(num_joints, joint_dim, src_len, tgt_len, **hparams)
@@ -252,8 +255,8 @@ class GCN(MotionModel):
         dct = dct_matrix(length)  # (N + T, N + T)
         # constants of the config, rebuilt on load: not part of the state_dict
         self.register_buffer("dct", dct[:self.coefficients], persistent=False)  # (K, N + T)
-        self.register_buffer("idct", dct[:self.coefficients, self.frames:].T.contiguous(),
-                             persistent=False)  # (T, K): the inverse, predicted frames only
+        self.register_buffer("idct", dct[:self.coefficients].T.contiguous(),
+                             persistent=False)  # (N + T, K): the inverse
         nodes = self.features
         self.layer_in = GraphLayer(nodes, self.coefficients, cfg.hidden, cfg.dropout)
         self.blocks = nn.Sequential(*(GraphBlock(nodes, cfg.hidden, cfg.dropout) for _ in range(cfg.num_blocks)))
@@ -284,13 +287,19 @@ class GCN(MotionModel):
         h = self.layer_in.reference_forward(c)
         for block in self.blocks:
             h = block.reference_forward(h)
-        out = torch.matmul(self.idct, (c + self.layer_out.reference_forward(h)).transpose(1, 2))  # (B, T, D)
+        out = torch.matmul(self.idct[self.frames:], (c + self.layer_out.reference_forward(h)).transpose(1, 2))
         if self.skip is not None:
             out = out + torch.matmul(self.skip, x - x[:, -1:])
         return out
 
-    def forward(self, src: torch.Tensor) -> torch.Tensor:
-        """src (B, S, D) -> (B, T, D)."""
+    def forward(self, src: torch.Tensor, observed: bool = False):
+        """src (B, S, D) -> the prediction (B, T, D); with observed, (the reconstruction of the N
+        observed frames it reads (B, N, D), the prediction): the whole N + T frame trajectory the
+        network outputs, whose first N frames LTD's and PGBIG's losses fit too."""
+        recon, out = self._forward(src, observed)
+        return (recon, out) if observed else out
+
+    def _forward(self, src: torch.Tensor, observed: bool) -> tuple[torch.Tensor | None, torch.Tensor]:
         x = src[:, -self.frames:]  # (B, N, D)
         padded = torch.cat([x, x[:, -1:].expand(-1, self.tgt_len, -1)], dim=1)  # (B, N + T, D)
         # the residual path (DCT, the sum, IDCT) stays in the input's precision under autocast:
@@ -301,7 +310,10 @@ class GCN(MotionModel):
         delta = self.layer_out(h)  # (D, B, K)
         with torch.autocast(src.device.type, enabled=False):
             c = c + delta.to(c.dtype)
-            out = torch.matmul(self.idct, c.permute(1, 2, 0))  # (T, K) @ (B, K, D) -> (B, T, D)
+            idct = self.idct if observed else self.idct[self.frames:]
+            out = torch.matmul(idct, c.permute(1, 2, 0))  # (N + T or T, K) @ (B, K, D) -> (B, ., D)
+            if observed:
+                recon, out = out[:, :self.frames], out[:, self.frames:]
             if self.skip is not None:
                 out = out + torch.matmul(self.skip, x - x[:, -1:])  # (T, N) @ (B, N, D)
-            return out
+            return (recon if observed else None), out
