@@ -13,6 +13,8 @@ Started by torchrun, which sets RANK, LOCAL_RANK, WORLD_SIZE and the rendezvous 
   process draws the same epoch order from (seed, epoch) and takes its share of each global
   batch, so the windows seen, the steps and the learning rate do not depend on W: W processes compute what one computes at the same global batch (to float
   tolerance; a short last batch is weighted by its share, so the mean is over the global batch).
+  The gcn's batch norms normalise over the global batch too (models/gcn.py: its statistics and
+  their gradients are summed over the processes, as nn.SyncBatchNorm's); dropout masks differ.
 - Rank 0 alone writes the run folder (lock, config, checkpoints, metrics.jsonl, events) and
   chooses the checkpoint on its validation; its decisions (time budget spent, a non-finite loss,
   early stopping) reach every rank through one small collective per step, so all ranks stop at

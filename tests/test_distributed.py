@@ -68,6 +68,20 @@ def test_two_processes_train_as_one_at_the_same_global_batch(tiny_prepared, tmp_
         ["best.pt", "config.json", "last.pt", "metrics.jsonl"]
 
 
+def test_the_gcns_batch_norm_uses_the_global_batch_on_two_processes(tiny_prepared, tmp_path):
+    """The gcn normalises each layer over the batch: on two processes its statistics are the
+    global batch's (summed over the ranks, forward and backward), so the weights and running
+    statistics are one process's; with each rank's own half batch they would not be. Dropout off:
+    each rank draws its own masks."""
+    gcn = ["--data", str(tiny_prepared), "--model", "gcn", "--batch-size", "32", "--set", "model.hidden=16",
+           "--set", "model.num_blocks=1", "--set", "model.dropout=0", "--set", "data.train_stride=4",
+           "--set", "train.tensorboard=false", "--device", "cpu", "-q", "--epochs", "2"]
+    one_process(*gcn, "--out", str(tmp_path / "one"))
+    torchrun(*gcn, "--out", str(tmp_path / "two"))
+    assert_same_training(tmp_path / "one", tmp_path / "two")
+    assert any(key.endswith("running_var") for key in weights(tmp_path / "two"))
+
+
 def test_resume_with_another_number_of_processes(tiny_prepared, tmp_path):
     data = ["--data", str(tiny_prepared)]
     one_process(*data, *ARGS, "--epochs", "2", "--out", str(tmp_path / "whole"))

@@ -136,51 +136,82 @@ class _NodeNormTanh(torch.autograd.Function):
     training, and tanh as 2 sigmoid(2z) - 1 (see `_Tanh`). One node, so that its backward is a few
     passes over the activations instead of autograd's dozen (the GCN's training step is mostly
     such passes between its matrix products). Returns the output and the batch's mean and
-    biased variance (D, 1, F), for the running statistics."""
+    unbiased variance (D, 1, F), for the running statistics.
+
+    With a process group (several training processes, DDP), the statistics are those of the
+    global batch, as nn.SyncBatchNorm's: each process's sums are added over the group, once in the
+    forward (sum, sum of squares and count: one collective) and once in the backward."""
 
     @staticmethod
-    def forward(ctx, y: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, eps: float):
+    def forward(ctx, y: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, eps: float, group):
         y = y.float()  # a bfloat16 product (under autocast) is normalised in float32; no copy otherwise
-        mean = y.mean(1, keepdim=True)  # (D, 1, F); not torch.var_mean, far slower over this dimension
-        centered = y - mean
-        var = (centered * centered).mean(1, keepdim=True)
+        if group is None:
+            n = y.shape[1]
+            mean = y.mean(1, keepdim=True)  # (D, 1, F); not torch.var_mean, far slower over this dimension
+            centered = y - mean
+            var = (centered * centered).mean(1, keepdim=True)
+        else:
+            # the global batch's mean and variance from each process's sums (E[y^2] - E[y]^2 in
+            # float64, against the cancellation of the one-pass formula)
+            sums = torch.cat([y.sum(1, keepdim=True), (y * y).sum(1, keepdim=True)], dim=1).double()  # (D, 2, F)
+            count = torch.full((1,), float(y.shape[1]), dtype=torch.float64, device=y.device)
+            packed = torch.cat([sums.reshape(-1), count])
+            torch.distributed.all_reduce(packed, group=group)
+            n = int(packed[-1].item())
+            sums = packed[:-1].view_as(sums) / n
+            mean = sums[:, :1].float()
+            var = (sums[:, 1:] - sums[:, :1] ** 2).clamp_min_(0.0).float()
+            centered = y - mean
         invstd = torch.rsqrt(var + eps)
         scale = invstd * weight  # (D, 1, F)
         out = torch.addcmul(bias, centered, scale).mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)  # tanh
         ctx.save_for_backward(centered, invstd, weight, out)
-        ctx.mark_non_differentiable(mean, var)
-        return out, mean, var
+        ctx.count, ctx.group = n, group
+        unbiased = var * (n / max(n - 1, 1))
+        ctx.mark_non_differentiable(mean, unbiased)
+        return out, mean, unbiased
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor, _mean, _var):
         centered, invstd, weight, out = ctx.saved_tensors
-        n = centered.shape[1]
+        n = ctx.count  # windows in the (global) batch
         gz = torch.addcmul(grad, grad, out * out, value=-1.0)  # through tanh: grad (1 - out^2)
         g_bias = gz.sum(1, keepdim=True)  # (D, 1, F)
         g_centered = (gz * centered).sum(1, keepdim=True)
-        g_weight = g_centered * invstd
+        # the weight's and bias's gradients are this process's shares: DDP adds them up
+        g_weight, g_bias_local = g_centered * invstd, g_bias
+        if ctx.group is not None:  # y's gradient needs the sums over the global batch
+            packed = torch.cat([g_bias, g_centered], dim=1)  # (D, 2, F)
+            torch.distributed.all_reduce(packed, group=ctx.group)
+            g_bias, g_centered = packed[:, :1], packed[:, 1:]
         # through the normalisation: invstd w (gz - mean(gz) - xhat mean(gz xhat)), xhat = centered invstd
         g_y = torch.addcmul(gz - g_bias / n, centered, g_centered * (invstd * invstd / n), value=-1.0)
         g_y.mul_(invstd * weight)
-        return g_y, g_weight, g_bias, None
+        return g_y, g_weight, g_bias_local, None, None
+
+
+def _process_group(module: nn.Module):
+    """The default process group while several processes train (DDP), else None."""
+    if not module.training or not torch.distributed.is_available() or not torch.distributed.is_initialized():
+        return None
+    return torch.distributed.group.WORLD if torch.distributed.get_world_size() > 1 else None
 
 
 def node_norm_tanh(y: torch.Tensor, norm: nn.BatchNorm1d) -> torch.Tensor:
     """tanh(nn.BatchNorm1d(D * F)) of LTD's (B, D * F) activations, on node-major y (D, B, F);
     in training the running statistics are updated as the module does (momentum, the unbiased
-    variance)."""
-    nodes, batch, features = y.shape
+    variance), over the global batch when several processes train."""
+    nodes, _, features = y.shape
     weight, bias = norm.weight.view(nodes, 1, features), norm.bias.view(nodes, 1, features)
     if not norm.training:
         centered = y.float() - norm.running_mean.view(nodes, 1, features)
         scale = torch.rsqrt(norm.running_var.view(nodes, 1, features) + norm.eps) * weight
         return tanh(torch.addcmul(bias, centered, scale))
-    out, mean, var = _NodeNormTanh.apply(y, weight, bias, norm.eps)
+    out, mean, var = _NodeNormTanh.apply(y, weight, bias, norm.eps, _process_group(norm))
     with torch.no_grad():
         m = norm.momentum
         norm.running_mean.mul_(1.0 - m).add_(mean.reshape(-1).to(norm.running_mean.dtype), alpha=m)
-        unbiased = var.reshape(-1).to(norm.running_var.dtype) * (batch / max(batch - 1, 1))
-        norm.running_var.mul_(1.0 - m).add_(unbiased, alpha=m)
+        norm.running_var.mul_(1.0 - m).add_(var.reshape(-1).to(norm.running_var.dtype), alpha=m)
         norm.num_batches_tracked += 1
     return out
 
