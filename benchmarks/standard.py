@@ -60,7 +60,8 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # frames at once rather than rolling a 10-frame model out (same model, no compounding error).
 # gcn-xyz follows LTD's CMU 3D recipe (Mao et al. 2019, main_cmu_3d.py): 10 observed frames
 # padded with the last to 35, all 35 DCT coefficients, 12 blocks of 256 hidden, the position
-# loss, gradient norm clipped at 1; but dropout 0.1 (LTD: 0.5, PGBIG: 0.3; 0.1 had the lowest
+# loss, gradient norm clipped at 1; but siMLPe's velocity loss beside it (since 6de4f1e: the lower
+# validation error in 5-epoch runs and over the hour, docs/benchmarks.md), dropout 0.1 (LTD: 0.5, PGBIG: 0.3; 0.1 had the lowest
 # validation error of the three in 4-epoch runs, docs/benchmarks.md "The GCN on cmu-li"), Adam
 # lr 3e-3 with batch 64 and a cosine schedule to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96
 # a epoch, 50 epochs; PGBIG: 5e-3; 3e-3 had the lowest validation error of 1e-3, 3e-3, 5e-3 and
