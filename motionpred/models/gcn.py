@@ -147,6 +147,7 @@ class _NodeNormTanh(torch.autograd.Function):
         y = y.float()  # a bfloat16 product (under autocast) is normalised in float32; no copy otherwise
         if group is None:
             n = y.shape[1]
+            correction = n / max(n - 1, 1)  # to the unbiased variance, for the running statistics
             mean = y.mean(1, keepdim=True)  # (D, 1, F); not torch.var_mean, far slower over this dimension
             centered = y - mean
             var = (centered * centered).mean(1, keepdim=True)
@@ -157,8 +158,10 @@ class _NodeNormTanh(torch.autograd.Function):
             count = torch.full((1,), float(y.shape[1]), dtype=torch.float64, device=y.device)
             packed = torch.cat([sums.reshape(-1), count])
             torch.distributed.all_reduce(packed, group=group)
-            n = int(packed[-1].item())
+            n = packed[-1]  # a 0-d tensor: no wait on the device for its value
             sums = packed[:-1].view_as(sums) / n
+            n = n.float()
+            correction = n / (n - 1.0).clamp_min(1.0)
             mean = sums[:, :1].float()
             var = (sums[:, 1:] - sums[:, :1] ** 2).clamp_min_(0.0).float()
             centered = y - mean
@@ -167,7 +170,7 @@ class _NodeNormTanh(torch.autograd.Function):
         out = torch.addcmul(bias, centered, scale).mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)  # tanh
         ctx.save_for_backward(centered, invstd, weight, out)
         ctx.count, ctx.group = n, group
-        unbiased = var * (n / max(n - 1, 1))
+        unbiased = var * correction
         ctx.mark_non_differentiable(mean, unbiased)
         return out, mean, unbiased
 
