@@ -84,7 +84,7 @@ class LossConfig:
     match: TermConfig | None = None  # velocity/acceleration against the ground truth's (siMLPe's velocity loss)
     # weight of the base loss on the model's reconstruction of the observed frames it reads, added
     # to the base loss on the prediction (LTD and PGBIG fit both; LTD's equal weight per frame is
-    # N / T = 0.4 here); only for models with `forward_observed` (the gcn)
+    # N / T = 0.4 for 10 -> 25); only for models that return one (`reconstructs_observed`: the gcn)
     observed: float = 0.0
 
 

@@ -152,8 +152,8 @@ class _NodeNormTanh(torch.autograd.Function):
             centered = y - mean
             var = (centered * centered).mean(1, keepdim=True)
         else:
-            # the global batch's mean and variance from each process's sums (E[y^2] - E[y]^2 in
-            # float64, against the cancellation of the one-pass formula)
+            # the global batch's mean and variance from each process's sums, E[y^2] - E[y]^2 (the
+            # sums added and the difference taken in float64, against the one-pass formula's cancellation)
             sums = torch.cat([y.sum(1, keepdim=True), (y * y).sum(1, keepdim=True)], dim=1).double()  # (D, 2, F)
             count = torch.full((1,), float(y.shape[1]), dtype=torch.float64, device=y.device)
             packed = torch.cat([sums.reshape(-1), count])
