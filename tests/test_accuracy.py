@@ -437,7 +437,8 @@ def test_two_workers_share_the_grid_and_write_the_single_process_numbers(quick_r
     storage = f"sqlite:///{tmp_path / 'grid.db'}"
     data = argv[argv.index("--data") + 1]
     command = [sys.executable, str(BENCHMARKS / "accuracy.py"), "--data", data, "--out", str(out), "--quick", "-q",
-               "--storage", storage, "--heartbeat", "2"]
+               "--storage", storage, "--heartbeat", "5"]  # no worker dies here: a long grace (15 s) keeps a
+    # loaded machine's late heartbeat from sending a live worker's cell to another (MAX_RETRIES, exit 1)
     # the workers keep the single process's torch threads: another thread count sums in another order
     workers = [subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                for _ in range(2)]
