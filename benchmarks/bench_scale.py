@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from motionpred import distributed, models
+from motionpred import distributed, machine, models
 from motionpred._io import atomic_write_text
 from motionpred.config import Config
 from motionpred.train import make_optimizer
@@ -109,6 +109,10 @@ def main() -> int:
         torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = True  # as a user would train
     world = distributed.world_from_env()
     device = distributed.start(world, torch.device(args.device))
+    if "bf16" in dtypes and not machine.native_bf16(device):
+        dtypes = [d for d in dtypes if d != "bf16"]
+        if world.main:
+            print(f"[bench_scale] bf16 left out: {machine.bf16_fallback_reason(device)}", file=sys.stderr)
     rows = []
     try:
         for name in names:

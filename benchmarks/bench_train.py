@@ -55,6 +55,10 @@ What is measured (results on stdout as Markdown tables, progress on stderr, all 
    (1, 120, 38, 3) input, in float32, under bf16 autocast, and with the weights cast to bf16 once
    (`Predictor.inference_copy`): median and 90th percentile over >= 50 calls after warm-up.
 
+bfloat16 is measured only where the CPU multiplies bf16 matrices (`machine.native_bf16`: AVX-512
+or AMX on x86): on an AVX2-only CPU torch's fallback bf16 product is hundreds of times slower than
+float32's (and has no bf16 LSTM), training runs in float32 there, and the report says so.
+
 Steps: warm-up 2, then at least 5 timed steps and at least 10 s (at most 200). fairmotion's steps
 take seconds each: warm-up 1, then 3 to 10 timed steps, until 60 s; at ratio 0.5 (model already
 warm) 2 to 3 steps, until 20 s. ``--quick`` takes 1 warm-up and 2 timed steps (fairmotion: one
@@ -93,7 +97,7 @@ from motionpred.config import Config
 from motionpred.dataset import PreparedData, WindowDataset, prepare
 from motionpred.errors import MotionpredError
 from motionpred.losses import MotionLoss, parse_loss
-from motionpred.machine import cpu_model
+from motionpred.machine import bf16_fallback_reason, cpu_model, native_bf16
 from motionpred.predict import Predictor
 from motionpred.tables import markdown_table
 from motionpred.train import make_optimizer
@@ -123,6 +127,14 @@ TARGET_ST_LATENCY_MS = 5.0  # st_attention median latency of one window
 # the 3D benchmark's models (issue 11): training FLOP/s over the matmul rate of its dtype, every shape
 TARGET_MATMUL_SHARE = 0.40
 SHARE_MODELS = ("mlp", "gcn")
+# bf16 rows only where the CPU multiplies bf16 matrices (AVX-512 or AMX): elsewhere torch's scalar
+# fallback is hundreds of times slower than float32 and has no bf16 LSTM, and training runs float32
+NATIVE_BF16 = native_bf16(torch.device("cpu"))
+
+
+def dtypes() -> list[tuple[str, bool]]:
+    """The training rows' dtypes: (name, bf16 autocast)."""
+    return [("float32", False)] + ([("bfloat16", True)] if NATIVE_BF16 else [])
 
 
 @dataclass
@@ -189,6 +201,7 @@ def package_version(name: str) -> str | None:
 
 def machine_info(threads: int) -> dict:
     return {"cpu": cpu_model(), "cores": os.cpu_count(), "bf16_flags": cpu_flags(),
+            "bf16": "native" if NATIVE_BF16 else bf16_fallback_reason(torch.device("cpu")),
             "threads": threads, "torch": torch.__version__, "numpy": np.__version__,
             "fairmotion": package_version("fairmotion"), "python": platform.python_version(),
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -545,7 +558,7 @@ def section_training(data: PreparedData, shapes: list[tuple[Shape, Windows]], bu
                 label += shape.suffix()
             batch = shape.batch or (LSTM_BATCH if name in LSTM_MODELS else BATCH)
             flops = models.flops_per_window(make_predictor(data, name, hparams, shape, attributes).model)
-            for dtype, bf16 in (("float32", False), ("bfloat16", True)):
+            for dtype, bf16 in dtypes():
                 predictor = make_predictor(data, name, hparams, shape, attributes)
                 if not any(p.requires_grad for p in predictor.model.parameters()):
                     progress(f"  {label}: no trainable parameters, left out")
@@ -576,8 +589,8 @@ def section_latency(data: PreparedData, windows: Windows, budgets: Budgets,
             continue
         predictor = make_predictor(data, name, {})
         has_weights = any(True for _ in predictor.model.parameters())
-        modes = [("float32", predictor, False), ("bfloat16", predictor, True)]
-        if has_weights:  # Predictor.inference_copy: weights cast to bf16 once, no autocast
+        modes = [("float32", predictor, False)] + ([("bfloat16", predictor, True)] if NATIVE_BF16 else [])
+        if has_weights and NATIVE_BF16:  # Predictor.inference_copy: weights cast to bf16 once, no autocast
             modes.append(("bfloat16 weights", predictor.inference_copy(torch.bfloat16), False))
         for dtype, runner, bf16 in modes:
             try:
@@ -658,8 +671,10 @@ def report(result: dict) -> str:
         mm = result["matmul"]
         out += [f"## Matmul rate ({MATMUL_SIZE}x{MATMUL_SIZE} @ {MATMUL_SIZE}x{MATMUL_SIZE}, "
                 f"best of {result['settings']['matmul_repeats']})", "",
-                markdown_table(["dtype", "TFLOP/s"], [[k, f"{mm[f'{k}_tflops']:.3f}"] for k in ("float32", "bfloat16")]),
-                ""]
+                markdown_table(["dtype", "TFLOP/s"], [[k, f"{mm[f'{k}_tflops']:.3f}"] for k in ("float32", "bfloat16")
+                                                      if f"{k}_tflops" in mm]), ""]
+        if not mm.get("bfloat16_tflops"):
+            out += [f"bfloat16 left out everywhere: {m.get('bf16', 'this CPU has no bf16 matrix products')}.", ""]
     if "seq2seq" in result:
         s = result["seq2seq"]
         rows = [[r["implementation"], f"{r['teacher_forcing_ratio']:g}", r["dtype"],
@@ -773,7 +788,8 @@ def main() -> int:
         if "matmul" in sections:
             progress("matmul rate")
             matmul = {f"{name}_tflops": matmul_tflops(dtype, budgets.matmul_warmup, budgets.matmul_repeats)
-                      for name, dtype in (("float32", torch.float32), ("bfloat16", torch.bfloat16))}
+                      for name, dtype in (("float32", torch.float32), ("bfloat16", torch.bfloat16))
+                      if dtype == torch.float32 or NATIVE_BF16}
             matmul["size"] = MATMUL_SIZE
             result["matmul"] = matmul
         if "seq2seq" in sections:

@@ -4,6 +4,7 @@ continuation of a user's own mocap file."""
 from __future__ import annotations
 
 import copy
+import logging
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -11,11 +12,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from motionpred import formats, models, representations
+from motionpred import formats, machine, models, representations
 from motionpred.checkpoint import load_checkpoint
 from motionpred.errors import MotionpredError
 from motionpred.motion import Motion
 from motionpred.skeleton import Skeleton
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -86,7 +89,12 @@ class Predictor:
         bf16 weights and activations throughout (normalisation stays float32): on CPUs with
         bf16 instructions it predicts faster than autocast or float32, at a small cost in
         accuracy (both measured in docs/benchmarks.md, "Prediction latency"). Not for training. The copy has
-        its own normaliser, so moving it to another device leaves this predictor where it is."""
+        its own normaliser, so moving it to another device leaves this predictor where it is.
+        Where the device has no bf16 matrix products (`machine.native_bf16`) a bf16 copy is far
+        slower than float32: it is made all the same, with a warning."""
+        if dtype == torch.bfloat16 and not machine.native_bf16(self.device):
+            log.warning("inference_copy: %s; this bf16 copy predicts far slower than the float32 model",
+                        machine.bf16_fallback_reason(self.device))
         model = copy.deepcopy(self.model).to(dtype).eval()
         return replace(self, model=model, normalizer=copy.copy(self.normalizer))
 

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from motionpred import distributed, models, representations
+from motionpred import distributed, machine, models, representations
 from motionpred.augment import Augmenter
 from motionpred._io import (LOCK_NAME, TEMPORARY_NAME, atomic_path, atomic_write_text, folder_lock,
                            make_parent_folder, remove_stale_temporaries)
@@ -322,6 +322,11 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
         raise MotionpredError(f"train.batch_size: the global batch ({t.batch_size}) must divide into the "
                               f"{world.size} processes' equal shares")
     device = distributed.start(world, choose_device(t.device))
+    # bf16 autocast only where the hardware multiplies bf16 matrices: elsewhere it would be far
+    # slower than float32, so the run trains in float32 and says so
+    bf16 = t.bf16 and machine.native_bf16(device)
+    if t.bf16 and not bf16 and world.main:
+        log.warning("train.bf16: %s; training in float32", machine.bf16_fallback_reason(device))
     torch.manual_seed(t.seed)
     np_rng = np.random.default_rng(t.seed)
 
@@ -410,9 +415,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
         num_batches -= 1  # a last global batch too small to give every rank a window is left out
     total_steps = max(1, t.epochs * num_batches)
     budget_s = None if t.max_minutes is None else t.max_minutes * 60.0
-    log.info("%s: %d parameters, %d training windows (%d batches), %d validation windows, loss %s, on %s",
+    log.info("%s: %d parameters, %d training windows (%d batches), %d validation windows, loss %s, on %s, %s",
              cfg.model.name, sum(p.numel() for p in model.parameters()), len(train_set), num_batches,
-             len(val_set), loss_spec(cfg.loss), device)
+             len(val_set), loss_spec(cfg.loss), device, "bf16 autocast" if bf16 else "float32")
 
     def checkpoint_state() -> dict:
         return {"config": cfg.to_dict(),
@@ -463,9 +468,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                         share = max(share, clock / budget_s)
                     ratio = max(0.0, 1.0 - share / t.teacher_forcing_until)
                 if fit_observed:
-                    recon, pred = train_predictor.forward_features(src, autocast_bf16=t.bf16, observed=True)
+                    recon, pred = train_predictor.forward_features(src, autocast_bf16=bf16, observed=True)
                 else:
-                    recon, pred = None, train_predictor.forward_features(src, tgt, ratio, autocast_bf16=t.bf16)
+                    recon, pred = None, train_predictor.forward_features(src, tgt, ratio, autocast_bf16=bf16)
                 loss, parts = loss_fn(pred, representations.encode(tgt, rep), representations.encode(src, rep), recon)
                 # rank 0's clock and any rank's non-finite loss, on every rank (one collective)
                 clock, bad = distributed.sync_step(time.perf_counter() - start_time, not bool(torch.isfinite(loss)),
@@ -513,7 +518,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
             record = {"epoch": epoch, "step": state["step"], "lr": optimizer.param_groups[0]["lr"] if optimizer else 0.0,
                       "train_loss": sum(sums.values()) / max(count, 1),
                       "train_parts": {k: v / max(count, 1) for k, v in sums.items()},
-                      "seconds": train_s, "windows_per_s": throughput, "windows": seen}
+                      "seconds": train_s, "windows_per_s": throughput, "windows": seen,
+                      "precision": "bf16 autocast" if bf16 else "float32"}
             if world.distributed:
                 record["processes"] = world.size
             if not world.main:  # rank 0 validates, decides and writes; the others follow its decision
@@ -524,7 +530,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     break
                 continue
             if len(val_set):
-                record.update(_validation_metrics(predictor, val_set, data, t.eval_batch_size, t.bf16, loss_fn))
+                record.update(_validation_metrics(predictor, val_set, data, t.eval_batch_size, bf16, loss_fn))
                 score_now = record[val_key][score_key]
             else:
                 score_now = record["train_loss"]

@@ -16,7 +16,7 @@ import scipy.fft
 import torch
 from torch import nn
 
-from motionpred import models
+from motionpred import machine, models
 from motionpred.errors import MotionpredError
 from motionpred.models import mlp, seq2seq
 
@@ -143,15 +143,20 @@ def test_deterministic_in_eval(case):
 
 @pytest.mark.parametrize("case", CASES)
 def test_bf16_autocast_and_float64(case):
-    """Training may run under CPU bf16 autocast; fairmotion's protocol runs in float64."""
+    """Training may run under CPU bf16 autocast; fairmotion's protocol runs in float64.
+
+    Only where the CPU has bf16 matrix products (`machine.native_bf16`; training uses autocast
+    only there): without them oneDNN has no bf16 LSTM at all ("could not create a primitive
+    descriptor"), and the other models' products run hundreds of times slower."""
     model = build_case(case).train()
     src, tgt = torch.randn(2, 12, 15), torch.randn(2, 6, 15)
     kwargs = {"tgt": tgt, "teacher_forcing_ratio": 0.5} if model.teacher_forcing else {}
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        out = model(src, **kwargs)
-    assert torch.isfinite(out.float()).all()
-    if out.requires_grad:
-        out.float().square().mean().backward()
+    if machine.native_bf16(torch.device("cpu")):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = model(src, **kwargs)
+        assert torch.isfinite(out.float()).all()
+        if out.requires_grad:
+            out.float().square().mean().backward()
     model = model.double().eval()
     with torch.no_grad():
         assert model(src.double()).dtype == torch.float64

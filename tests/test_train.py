@@ -362,3 +362,33 @@ def test_checkpoints_are_chosen_on_the_mean_over_the_validation_actions_with_tes
     assert result.best_mae == best["val_mae_scored"] and result.score_key == last
     assert result.actions == ["running", "walking"]
     assert result.baseline_mae == pytest.approx(scored)
+
+
+@pytest.mark.parametrize("native", [False, True])
+def test_bf16_autocast_only_where_the_hardware_has_bf16_products(tiny_prepared, tmp_path, monkeypatch, caplog,
+                                                                 native):
+    """train.bf16 asks for bf16 autocast; on a device without bf16 matrix products (an AVX2 CPU:
+    hundreds of times slower than float32, and no bf16 LSTM at all) the run trains in float32,
+    warns once naming the option, and records the precision it used in every epoch."""
+    import logging
+
+    from motionpred import machine, predict
+
+    monkeypatch.setattr(machine, "native_bf16", lambda device: native)
+    used = []
+    forward = predict.Predictor.forward_features
+
+    def spy(self, *args, autocast_bf16=False, **kwargs):  # records what training asks for, runs float32
+        used.append(autocast_bf16)
+        return forward(self, *args, **kwargs)
+
+    monkeypatch.setattr(predict.Predictor, "forward_features", spy)
+    with caplog.at_level(logging.INFO, logger="motionpred.train"):
+        train(config(tiny_prepared, epochs=1, bf16=True), tmp_path / "run", progress=False)
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING and "bf16" in r.getMessage()]
+    assert used[0] is native and (True in used) is native  # the first is a training step; False: the baseline's
+    assert [r["precision"] for r in records(tmp_path / "run")] == ["bf16 autocast" if native else "float32"]
+    if native:
+        assert not warnings
+    else:
+        assert len(warnings) == 1 and warnings[0].startswith("train.bf16: ") and "float32" in warnings[0]
