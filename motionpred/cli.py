@@ -891,7 +891,8 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", help="auto | cpu | cuda")
     p.add_argument("--representation", choices=["aa", "rotmat", "quat", "6d", "xyz"],
                    help="what the model sees (xyz: joint positions, on a folder made by prepare --protocol)")
-    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
+    p.add_argument("--bf16", action="store_true",
+                   help="bfloat16 autocast where the hardware has bf16 matrix products (else float32, with a warning)")
     p.add_argument("--config", help="JSON or TOML config file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value, e.g. model.hidden=128")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -71,7 +71,7 @@ class TrainConfig:
     max_minutes: float | None = None  # wall-clock budget; training stops cleanly when it is spent
     seed: int = 0  # same seed, same data, same machine: same numbers
     device: str = "auto"  # auto (cuda when present) | cpu | cuda
-    bf16: bool = False  # bfloat16 autocast for the model's forward pass
+    bf16: bool = False  # bfloat16 autocast for the forward pass where the hardware has bf16 products
     patience: int = 10  # early stopping: epochs without a better validation MAE
     teacher_forcing_until: float = 0.5  # seq2seq: teacher forcing decays linearly to 0 at this share of training
     threads: int = 0  # torch intra-op threads (0: torch's default)
