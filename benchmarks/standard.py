@@ -65,7 +65,8 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # validation error of the three in 4-epoch runs, docs/benchmarks.md "The GCN on cmu-li"), Adam
 # lr 3e-3 with batch 64 and a cosine schedule to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96
 # a epoch, 50 epochs; PGBIG: 5e-3; 3e-3 had the lowest validation error of 1e-3, 3e-3, 5e-3 and
-# 1e-2 in 5-epoch runs, same section) and bf16 autocast, so that about 25 epochs fit in the CPU hour.
+# 1e-2 in 5-epoch runs, same section) and bf16 autocast, so that about 25 epochs fit in the CPU hour
+# on a CPU with bf16 products (AVX-512 or AMX; on an AVX2 CPU it trains in float32, about 18 epochs).
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -121,7 +122,9 @@ def train_recipe(name: str, cfg: Config, run: Path, reuse: bool) -> dict:
     return {"run": str(run), "epochs": len(history), "best_epoch": best["epoch"], "best_validation": best["val_mae"],
             "steps": history[-1]["step"], "train_minutes": history[-1]["elapsed_s"] / 60.0,
             "windows_per_s": float(np.median([r["windows_per_s"] for r in history])), "parameters": None,
-            "reused": reused, "selected_on": _selected_on(history)}
+            "reused": reused, "selected_on": _selected_on(history),
+            # what the run trained in (train.bf16 falls back to float32 without bf16 products); older runs: None
+            "precision": history[-1].get("precision")}
 
 
 def _selected_on(history: list[dict]) -> str:
@@ -252,7 +255,8 @@ def markdown(result: dict) -> str:
         lines += [f"## {name}", "",
                   f"Recipe: `{json.dumps(model['recipe'], sort_keys=True)}`. Trained "
                   f"{t['train_minutes']:.1f} min, {t['epochs']} epochs ({t['steps']} steps, median "
-                  f"{t['windows_per_s']:.0f} windows/s), {t['parameters']} parameters; best validation epoch "
+                  f"{t['windows_per_s']:.0f} windows/s{', ' + t['precision'] if t.get('precision') else ''}), "
+                  f"{t['parameters']} parameters; best validation epoch "
                   f"{t['best_epoch']} (by the validation {t.get('selected_on', 'mean')}); {scored}."
                   + (" Reused: this run was trained before the commit named above, by the code of an earlier one."
                      if t.get("reused") else "")
