@@ -74,6 +74,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import importlib.metadata
 import inspect
 import json
@@ -129,12 +130,17 @@ TARGET_MATMUL_SHARE = 0.40
 SHARE_MODELS = ("mlp", "gcn")
 # bf16 rows only where the CPU multiplies bf16 matrices (AVX-512 or AMX): elsewhere torch's scalar
 # fallback is hundreds of times slower than float32 and has no bf16 LSTM, and training runs float32
-NATIVE_BF16 = native_bf16(torch.device("cpu"))
+
+
+@functools.cache
+def cpu_bf16() -> bool:
+    """Whether this CPU has bf16 matrix products (`machine.native_bf16`), asked once."""
+    return native_bf16(torch.device("cpu"))
 
 
 def dtypes() -> list[tuple[str, bool]]:
     """The training rows' dtypes: (name, bf16 autocast)."""
-    return [("float32", False)] + ([("bfloat16", True)] if NATIVE_BF16 else [])
+    return [("float32", False)] + ([("bfloat16", True)] if cpu_bf16() else [])
 
 
 @dataclass
@@ -201,7 +207,7 @@ def package_version(name: str) -> str | None:
 
 def machine_info(threads: int) -> dict:
     return {"cpu": cpu_model(), "cores": os.cpu_count(), "bf16_flags": cpu_flags(),
-            "bf16": "native" if NATIVE_BF16 else bf16_fallback_reason(torch.device("cpu")),
+            "bf16": "native" if cpu_bf16() else bf16_fallback_reason(torch.device("cpu")),
             "threads": threads, "torch": torch.__version__, "numpy": np.__version__,
             "fairmotion": package_version("fairmotion"), "python": platform.python_version(),
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -589,8 +595,8 @@ def section_latency(data: PreparedData, windows: Windows, budgets: Budgets,
             continue
         predictor = make_predictor(data, name, {})
         has_weights = any(True for _ in predictor.model.parameters())
-        modes = [("float32", predictor, False)] + ([("bfloat16", predictor, True)] if NATIVE_BF16 else [])
-        if has_weights and NATIVE_BF16:  # Predictor.inference_copy: weights cast to bf16 once, no autocast
+        modes = [("float32", predictor, False)] + ([("bfloat16", predictor, True)] if cpu_bf16() else [])
+        if has_weights and cpu_bf16():  # Predictor.inference_copy: weights cast to bf16 once, no autocast
             modes.append(("bfloat16 weights", predictor.inference_copy(torch.bfloat16), False))
         for dtype, runner, bf16 in modes:
             try:
@@ -789,7 +795,7 @@ def main() -> int:
             progress("matmul rate")
             matmul = {f"{name}_tflops": matmul_tflops(dtype, budgets.matmul_warmup, budgets.matmul_repeats)
                       for name, dtype in (("float32", torch.float32), ("bfloat16", torch.bfloat16))
-                      if dtype == torch.float32 or NATIVE_BF16}
+                      if dtype == torch.float32 or cpu_bf16()}
             matmul["size"] = MATMUL_SIZE
             result["matmul"] = matmul
         if "seq2seq" in sections:
