@@ -57,8 +57,9 @@ class Config:
     dropout: float = 0.5  # after every graph convolution (LTD: 0.5)
     # a learnt linear map from the observed frames (as offsets from the last) to the predicted
     # ones, one weight per (predicted, observed) frame pair shared by every feature, added to the
-    # network's output; zero at the start. Not in LTD. Off by default: on cmu-li it lowered the
-    # short horizons' error and raised the long ones' (docs/benchmarks.md, "The GCN on cmu-li")
+    # network's output; zero at the start. Not in LTD. Off by default: on cmu-li it lowers the
+    # first horizons' error (by 17 % at 80 ms in 5 epochs) but not the later ones' or the
+    # validation error that chooses recipes (docs/benchmarks.md, "The GCN on cmu-li")
     linear_skip: bool = False
 
     def __post_init__(self) -> None:
