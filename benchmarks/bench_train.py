@@ -128,13 +128,13 @@ TARGET_ST_LATENCY_MS = 5.0  # st_attention median latency of one window
 # the 3D benchmark's models (issue 11): training FLOP/s over the matmul rate of its dtype, every shape
 TARGET_MATMUL_SHARE = 0.40
 SHARE_MODELS = ("mlp", "gcn")
-# bf16 rows only where the CPU multiplies bf16 matrices (AVX-512 or AMX): elsewhere torch's scalar
-# fallback is hundreds of times slower than float32 and has no bf16 LSTM, and training runs float32
 
 
 @functools.cache
 def cpu_bf16() -> bool:
-    """Whether this CPU has bf16 matrix products (`machine.native_bf16`), asked once."""
+    """Whether this CPU has bf16 matrix products (`machine.native_bf16`), asked once: bf16 rows
+    only where it has (AVX-512 or AMX); elsewhere torch's fallback is hundreds of times slower
+    than float32, has no bf16 LSTM, and training runs in float32."""
     return native_bf16(torch.device("cpu"))
 
 

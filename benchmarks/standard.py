@@ -66,7 +66,8 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # lr 3e-3 with batch 64 and a cosine schedule to 1e-5 over the budget (LTD: 5e-4, batch 16, x0.96
 # a epoch, 50 epochs; PGBIG: 5e-3; 3e-3 had the lowest validation error of 1e-3, 3e-3, 5e-3 and
 # 1e-2 in 5-epoch runs, same section) and bf16 autocast, so that about 25 epochs fit in the CPU hour
-# on a CPU with bf16 products (AVX-512 or AMX; on an AVX2 CPU it trains in float32, about 18 epochs).
+# on a CPU with bf16 products (AVX-512 or AMX; an AVX2 CPU trains it in float32: 73 windows/s
+# measured on one, about 18 epochs).
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

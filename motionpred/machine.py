@@ -24,8 +24,8 @@ def native_bf16(device: torch.device) -> bool:
     """Whether `device` multiplies bfloat16 matrices in hardware, so that bf16 autocast speeds
     training up: a CUDA GPU of compute capability 8.0 or later, or a CPU on which torch's oneDNN
     backend has bf16 kernels (x86 with AVX-512 or AMX, Arm with bf16 instructions). Elsewhere (an
-    x86 CPU with AVX2 only, say) torch falls back to a scalar bf16 product hundreds of times slower than float32's
-    (docs/benchmarks.md, "bf16 on a CPU without AVX-512")."""
+    x86 CPU with AVX2 only, say) torch falls back to a scalar bf16 product hundreds of times
+    slower than float32's (docs/benchmarks.md, "bf16 on a CPU without AVX-512")."""
     if device.type == "cuda":  # bf16 tensor cores from compute capability 8.0 (Ampere); older GPUs emulate
         return torch.cuda.is_available() and torch.cuda.get_device_capability(device) >= (8, 0)
     if device.type == "cpu":
