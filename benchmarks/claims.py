@@ -764,8 +764,7 @@ def _header(meta: dict, results: dict, agg: dict) -> list[str]:
         f"{meta['grid_description']}",
         f"- budget: {b['epochs']} epoch(s) per run ({b['base_epochs']} in the grid × scale {b['scale']:g}), "
         f"training windows every {b['train_stride']} frames ({b['train_windows']} windows per epoch)"
-        + (", bfloat16 autocast in training and validation (weights, optimizer and losses float32; the test "
-           "split scored in float32)" if b.get("bf16") else "") + "; "
+        + _bf16_text(b, results["cells"]) + "; "
         f"best.pt (best validation MAE at the last horizon{VALIDATION_AVERAGE[results['version']]}) is evaluated "
         f"on the test split"
         + ("" if agg.get("zero_velocity_val") is None else
@@ -778,6 +777,21 @@ def _header(meta: dict, results: dict, agg: dict) -> list[str]:
         f"resumed now, {meta['evaluated_now']} evaluated now)",
         "",
     ]
+
+
+def _bf16_text(budget: dict, cells: list[dict]) -> str:
+    """What budget.bf16 did: train autocasts only where the CPU has bf16 matrix products, and
+    records each epoch's precision (cells trained before it did record none)."""
+    if not budget.get("bf16"):
+        return ""
+    text = (", bfloat16 autocast in training and validation (weights, optimizer and losses float32; the test "
+            "split scored in float32)")
+    trained = [c for c in cells if c.get("history")]
+    fp32 = sum(1 for c in trained if any(r.get("precision") == "float32" for r in c["history"]))
+    if fp32:
+        text += (f" where the CPU has bf16 matrix products: {fp32} of the {_count(len(trained), 'trained cell')} "
+                 "ran in float32, on a CPU without them")
+    return text
 
 
 def _setting(c: dict) -> str:

@@ -118,6 +118,8 @@ class Config:
         check.choice("loss.base", self.loss.base, losses.BASE_LOSSES)
         check.choice("loss.space", self.loss.space, losses.BASE_SPACES)
         check.number("loss.observed", self.loss.observed, at_least=0)
+        check.number("loss.stages", self.loss.stages, at_least=0)
+        _check_model_outputs(self.model, self.loss, check)
         if self.loss.space == "zscore" and self.loss.base not in ("mse", "l1", "smooth_l1"):
             check.fail("loss.space", "values for the geodesic and mpjpe losses (zscore is for mse, l1, smooth_l1)",
                        self.loss.space)
@@ -287,6 +289,23 @@ def _check_model(model: ModelConfig, check: _Checks) -> None:
         cls(**model.params)
     except (TypeError, ValueError) as err:  # the model Config's own checks of its values
         raise MotionpredError(f"{check.label('model.params')}: model {model.name!r}: {err}") from None
+
+
+def _check_model_outputs(model: ModelConfig, loss: losses.LossConfig, check: _Checks) -> None:
+    """The loss's weights on outputs beside the prediction against the model that must give them:
+    the observed frames' reconstruction, the early stages (and early stages that nothing fits)."""
+    cls = models.model_class(model.name)
+    if loss.observed > 0 and not cls.reconstructs_observed:
+        check.fail("loss.observed", f"0: model {model.name!r} does not reconstruct the observed frames "
+                   "(the gcn does)", loss.observed)
+    stages = getattr(models.config_class(model.name)(**model.params), "stages", 1)
+    if loss.stages > 0 and stages < 2:
+        check.fail("loss.stages", f"0: model {model.name!r} predicts in one stage"
+                   + (" (set model.params.stages, e.g. 4 as PGBIG)" if cls.reconstructs_observed else ""),
+                   loss.stages)
+    if stages > 1 and not loss.stages > 0:
+        check.fail("loss.stages", f"a weight > 0 for the early outputs of model.params.stages = {stages} "
+                   "(PGBIG: 1), or model.params.stages = 1", loss.stages)
 
 
 def _merge(obj: Any, d: dict, prefix: str) -> None:

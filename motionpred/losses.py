@@ -86,6 +86,10 @@ class LossConfig:
     # to the base loss on the prediction (LTD and PGBIG fit both; LTD's equal weight per frame is
     # N / T = 0.4 for 10 -> 25); only for models that return one (`reconstructs_observed`: the gcn)
     observed: float = 0.0
+    # weight of the base loss on each early stage of a model that predicts in S stages (the gcn's
+    # `stages`), on the whole trajectory (observed frames and prediction) against PGBIG's smoothed
+    # target: stage s of S - 1 against the truth smoothed S - s times (`smoothed`); PGBIG: 1
+    stages: float = 0.0
 
 
 def parse_loss(spec: str) -> LossConfig:
@@ -101,16 +105,17 @@ def parse_loss(spec: str) -> LossConfig:
     cfg = LossConfig(base=base)
     for item in filter(None, (a.strip() for a in base_args.split(","))):
         key, eq, value = (x.strip() for x in item.partition("="))
-        if key not in ("space", "observed") or not eq:
-            raise MotionpredError(f"base loss {base!r}: expected space=values, space=zscore or observed=WEIGHT, "
-                                  f"got {item!r}")
-        if key == "observed":
+        if key not in ("space", "observed", "stages") or not eq:
+            raise MotionpredError(f"base loss {base!r}: expected space=values, space=zscore, observed=WEIGHT "
+                                  f"or stages=WEIGHT, got {item!r}")
+        if key in ("observed", "stages"):
             try:
-                cfg.observed = float(value)
+                weight = float(value)
             except ValueError:
-                raise MotionpredError(f"base loss {base!r}: observed must be a number, got {value!r}") from None
-            if not cfg.observed >= 0:
-                raise MotionpredError(f"base loss {base!r}: observed must be >= 0, got {value!r}")
+                raise MotionpredError(f"base loss {base!r}: {key} must be a number, got {value!r}") from None
+            if not weight >= 0:
+                raise MotionpredError(f"base loss {base!r}: {key} must be >= 0, got {value!r}")
+            setattr(cfg, key, weight)
             continue
         if value not in BASE_SPACES:
             raise MotionpredError(f"base loss {base!r}: space must be one of {', '.join(BASE_SPACES)}, "
@@ -153,10 +158,18 @@ def set_term_value(term: TermConfig, key: str, value, where: str = "loss term") 
     return replace(term, **{key: parsed})
 
 
+def smoothed(trajectory: torch.Tensor, observed: int) -> torch.Tensor:
+    """PGBIG's smoothed target: (B, N + T, D) with each predicted frame t replaced by the mean of
+    the predicted frames up to it (N .. t); the N observed frames unchanged."""
+    future = trajectory[:, observed:]
+    counts = torch.arange(1, future.shape[1] + 1, device=future.device, dtype=future.dtype)
+    return torch.cat([trajectory[:, :observed], future.cumsum(dim=1) / counts[:, None]], dim=1)
+
+
 def loss_spec(cfg: LossConfig) -> str:
     """The spec string of a LossConfig (its inverse), showing only non-default keys."""
     args = ([] if cfg.space == "values" else [f"space={cfg.space}"]) + \
-        ([f"observed={_fmt(float(cfg.observed))}"] if cfg.observed else [])
+        [f"{key}={_fmt(float(getattr(cfg, key)))}" for key in ("observed", "stages") if getattr(cfg, key)]
     out = [f"{cfg.base}:{','.join(args)}" if args else cfg.base]
     default = TermConfig()
     for name in TERMS:
@@ -297,14 +310,25 @@ class MotionLoss(torch.nn.Module):
         return rotations.geodesic_angle(pred_r, tgt_r).mean()
 
     def forward(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor, src_feats: torch.Tensor,
-                recon_feats: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+                recon_feats: torch.Tensor | None = None, stage_feats: list[torch.Tensor] | None = None,
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """pred_feats, tgt_feats (B, T, D), src_feats (B, S, D): de-normalised representation values;
         recon_feats (B, N, D): the model's reconstruction of the last N observed frames, fitted with
-        weight ``cfg.observed`` (given exactly when that weight is not 0)."""
+        weight ``cfg.observed``; stage_feats: the whole trajectories (B, N + T, D) of its early
+        stages, first to last, fitted with weight ``cfg.stages`` (each given exactly when its
+        weight is not 0)."""
         parts = {self.cfg.base: self.base_loss(pred_feats, tgt_feats)}
         if recon_feats is not None:
             parts["observed"] = self.cfg.observed * self.base_loss(
                 recon_feats, src_feats[:, src_feats.shape[1] - recon_feats.shape[1]:])
+        if stage_feats:
+            observed = stage_feats[0].shape[1] - tgt_feats.shape[1]
+            target = torch.cat([src_feats[:, src_feats.shape[1] - observed:], tgt_feats], dim=1)
+            total = pred_feats.new_zeros(())
+            for s in range(len(stage_feats), 0, -1):  # the last early stage's target smoothed once
+                target = smoothed(target, observed)
+                total = total + self.base_loss(stage_feats[s - 1], target)
+            parts["stages"] = self.cfg.stages * total
         if self.terms:
             pred_aa = representations.decode(pred_feats, self.representation, self.num_joints)  # (B, T, J, 3)
             src_aa = representations.decode(src_feats[:, -2:], self.representation, self.num_joints)

@@ -65,9 +65,10 @@ class Predictor:
 
     def forward_features(self, src_aa: torch.Tensor, tgt_aa: torch.Tensor | None = None,
                          teacher_forcing_ratio: float = 0.0, autocast_bf16: bool = False,
-                         observed: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+                         full: bool = False) -> torch.Tensor | list[torch.Tensor]:
         """(B, S, J, 3) radians -> (B, T, D) de-normalised predicted features (float32); with
-        observed, (the reconstruction of the observed frames the model reads (B, N, D), those)."""
+        full, the whole trajectories (B, N + T, D) of every stage, the model's last: the observed
+        frames it reads, reconstructed, then the prediction (a model with `reconstructs_observed`)."""
         x = self.encode(src_aa)
         kwargs = {}
         if getattr(self.core, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
@@ -76,9 +77,8 @@ class Predictor:
         if weights is not None and weights.dtype != x.dtype:  # a model cast by `inference_copy`
             x = x.to(weights.dtype)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=autocast_bf16):
-            if observed:
-                recon, y = self.model(x, observed=True)
-                return self.decode(recon.float()), self.decode(y.float())
+            if full:
+                return [self.decode(y.float()) for y in self.model(x, full=True)]
             y = self.model(x, **kwargs)
         return self.decode(y.float())
 

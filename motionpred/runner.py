@@ -271,11 +271,12 @@ def cell_state(cell: Cell, identity: dict) -> str:
 
 
 def read_history(run: Path) -> list[dict]:
-    """Per epoch: epoch, train_loss, val_loss, val_mae, seconds, elapsed_s (from metrics.jsonl)."""
+    """Per epoch: epoch, train_loss, val_loss, val_mae, seconds, elapsed_s and precision (from
+    metrics.jsonl; precision None in runs trained before train recorded it)."""
     path = run / "metrics.jsonl"
     if not path.exists():
         return []
-    keys = ("epoch", "train_loss", "val_loss", "val_mae", "seconds", "elapsed_s")
+    keys = ("epoch", "train_loss", "val_loss", "val_mae", "seconds", "elapsed_s", "precision")
     return [{k: r.get(k) for k in keys} for r in map(json.loads, path.read_text(encoding="utf-8").splitlines())]
 
 

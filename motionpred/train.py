@@ -364,10 +364,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     if len(val_set) == 0:
         log.warning("no validation windows: best.pt follows the training loss")
 
-    fit_observed = cfg.loss.observed > 0
-    if fit_observed and not model.reconstructs_observed:
-        raise MotionpredError(f"loss.observed: model {cfg.model.name!r} does not reconstruct the observed "
-                              "frames (the gcn does); leave it at 0")
+    # the loss fits more than the prediction (Config.validate checked that the model gives it)
+    fit_whole = cfg.loss.observed > 0 or cfg.loss.stages > 0
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
     horizons = default_horizons(data.tgt_len)
@@ -467,11 +465,15 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     if budget_s:
                         share = max(share, clock / budget_s)
                     ratio = max(0.0, 1.0 - share / t.teacher_forcing_until)
-                if fit_observed:
-                    recon, pred = train_predictor.forward_features(src, autocast_bf16=bf16, observed=True)
+                recon = early = None
+                if fit_whole:
+                    *early, whole = train_predictor.forward_features(src, autocast_bf16=bf16, full=True)
+                    pred = whole[:, observed:]
+                    recon = whole[:, :observed] if cfg.loss.observed > 0 else None
                 else:
-                    recon, pred = None, train_predictor.forward_features(src, tgt, ratio, autocast_bf16=bf16)
-                loss, parts = loss_fn(pred, representations.encode(tgt, rep), representations.encode(src, rep), recon)
+                    pred = train_predictor.forward_features(src, tgt, ratio, autocast_bf16=bf16)
+                loss, parts = loss_fn(pred, representations.encode(tgt, rep), representations.encode(src, rep),
+                                      recon, early or None)
                 # rank 0's clock and any rank's non-finite loss, on every rank (one collective)
                 clock, bad = distributed.sync_step(time.perf_counter() - start_time, not bool(torch.isfinite(loss)),
                                                    world, device)

@@ -143,3 +143,20 @@ def test_published_report_renders_from_its_committed_json(results_path, report_p
     assert all(c["git"]["commit"] for c in results["cells"])  # every cell names the commit that trained it
     checks = results["checks"]
     assert checks["determinism"]["passed"] and checks["zero_velocity"]["passed"]
+
+
+def test_the_report_says_which_cells_ran_in_float32_when_the_grid_asked_for_bf16():
+    """budget.bf16 autocasts only where the CPU has bf16 products (train.bf16): the report's
+    budget line counts the trained cells whose epochs ran in float32; older cells record no
+    precision and keep the line as it was."""
+    epoch = {"epoch": 1, "seconds": 1.0}
+    bf16 = {"history": [{**epoch, "precision": "bf16 autocast"}]}
+    fp32 = {"history": [{**epoch, "precision": "float32"}]}
+    baseline_cell, old = {"history": []}, {"history": [epoch]}
+    assert er._bf16_text({"bf16": False}, [fp32]) == ""
+    before = er._bf16_text({"bf16": True}, [old, baseline_cell])
+    assert before.startswith(", bfloat16 autocast in training") and "ran in float32" not in before
+    assert er._bf16_text({"bf16": True}, [bf16, bf16]) == before
+    mixed = er._bf16_text({"bf16": True}, [fp32, bf16, baseline_cell])
+    assert mixed.startswith(before) and mixed.endswith("1 of the 2 trained cells ran in float32, on a CPU "
+                                                       "without them")

@@ -129,13 +129,14 @@ def test_the_observed_frames_loss_fits_the_gcns_reconstruction_of_what_it_reads(
     model.eval()
     src = torch.randn(3, 12, 12)
     with torch.no_grad():
-        recon, pred = model(src, observed=True)
-        assert recon.shape == (3, 6, 12)
+        (whole,) = model(src, full=True)
+        recon, pred = whole[:, :6], whole[:, 6:]
+        assert whole.shape == (3, 11, 12)
         torch.testing.assert_close(pred, model(src), atol=0, rtol=0)
         # the whole trajectory is the IDCT of the coefficients: recon and pred are its two parts
         assert not torch.allclose(recon, src[:, -6:], atol=1e-3)
         untrained = models.build("gcn", 4, 3, 12, 5, hidden=8, num_blocks=1, input_frames=6).eval()
-        torch.testing.assert_close(untrained(src, observed=True)[0], src[:, -6:], atol=1e-5, rtol=0)
+        torch.testing.assert_close(untrained(src, full=True)[0][:, :6], src[:, -6:], atol=1e-5, rtol=0)
 
     cfg = losses.parse_loss("mpjpe:observed=0.4")
     assert cfg.observed == 0.4 and losses.parse_loss(losses.loss_spec(cfg)) == cfg
@@ -155,6 +156,65 @@ def test_the_observed_frames_loss_fits_the_gcns_reconstruction_of_what_it_reads(
                    tmp_path / "gcn", progress=False)
     record = json.loads((tmp_path / "gcn" / "metrics.jsonl").read_text().splitlines()[0])
     assert record["train_parts"]["observed"] > 0 and math.isfinite(result.best_mae["mean"])
-    with pytest.raises(MotionpredError, match="loss.observed: model 'mlp' does not reconstruct"):
-        train(Config.from_dict({**base, "model": {"name": "mlp", "params": {"num_blocks": 2}}}),
-              tmp_path / "mlp", progress=False)
+    with pytest.raises(MotionpredError, match="loss.observed: expected 0: model 'mlp' does not reconstruct"):
+        Config.from_dict({**base, "model": {"name": "mlp", "params": {"num_blocks": 2}}})
+
+
+def test_pgbigs_smoothed_target_averages_the_predicted_frames_up_to_each():
+    """PGBIG's target for its early stages: each predicted frame t the mean of predicted frames
+    N..t, the observed frames unchanged; checked against that definition written as a loop."""
+    whole = torch.randn(2, 9, 6, dtype=torch.float64)
+    expected = whole.clone()
+    for t in range(4, 9):
+        expected[:, t] = whole[:, 4:t + 1].mean(dim=1)
+    torch.testing.assert_close(losses.smoothed(whole, 4), expected)
+    # the first predicted frame is itself, and a still trajectory stays still
+    torch.testing.assert_close(losses.smoothed(whole, 4)[:, 4], whole[:, 4])
+    still = whole[:, :1].expand(-1, 9, -1)
+    torch.testing.assert_close(losses.smoothed(still, 4), still)
+
+
+def test_the_stages_loss_fits_each_early_stage_to_a_target_smoothed_once_more(h36m, tmp_path):
+    """model.params.stages = S (PGBIG's progressive stages): the gcn returns S whole trajectories,
+    the last its prediction; the loss fits stage s of the S - 1 early ones to the truth smoothed
+    S - s times, with the weight; a config that asks for stages the model lacks, or gives stages
+    nothing fits, fails by name."""
+    model = models.build("gcn", 4, 3, 12, 5, hidden=8, num_blocks=6, input_frames=6, stages=3, dropout=0.0)
+    assert model.stages == 3 and len(model.stage_out) == 2
+    for layer in (model.layer_out, *model.stage_out):
+        torch.nn.init.normal_(layer.weight, 0.0, 0.1)  # zero at the start: zero-velocity
+    model.eval()
+    src, tgt = torch.randn(3, 12, 12), torch.randn(3, 5, 12)
+    with torch.no_grad():
+        outs = model(src, full=True)
+        assert [o.shape for o in outs] == [(3, 11, 12)] * 3
+        torch.testing.assert_close(outs[-1][:, 6:], model(src), atol=0, rtol=0)
+        assert not torch.allclose(outs[0], outs[1], atol=1e-3)  # each stage has its own output
+    with pytest.raises(ValueError, match="stages must divide num_blocks = 6"):
+        models.build("gcn", 4, 3, 12, 5, num_blocks=6, stages=4)
+
+    cfg = losses.parse_loss("mpjpe:stages=0.5")
+    assert cfg.stages == 0.5 and losses.parse_loss(losses.loss_spec(cfg)) == cfg
+    fn = losses.MotionLoss(cfg, {}, "xyz", 4)
+    total, parts = fn(outs[-1][:, 6:], tgt, src, None, outs[:-1])
+    whole = torch.cat([src[:, -6:], tgt], dim=1)
+    once = losses.smoothed(whole, 6)
+    twice = losses.smoothed(once, 6)
+    dist = lambda a, b: (a - b).reshape(3, 11, 4, 3).norm(dim=-1).mean()  # noqa: E731
+    torch.testing.assert_close(parts["stages"], 0.5 * (dist(outs[0], twice) + dist(outs[1], once)))
+    torch.testing.assert_close(total, parts["mpjpe"] + parts["stages"])
+
+    base = {"data": {"path": str(h36m.root), "representation": "xyz", "train_stride": 5},
+            "train": {"epochs": 1, "batch_size": 64, "tensorboard": False}}
+    gcn = {"name": "gcn", "params": {"hidden": 16, "num_blocks": 2, "stages": 2}}
+    result = train(Config.from_dict({**base, "model": gcn, "loss": {"base": "mpjpe", "stages": 1.0}}),
+                   tmp_path / "gcn", progress=False)
+    record = json.loads((tmp_path / "gcn" / "metrics.jsonl").read_text().splitlines()[0])
+    assert record["train_parts"]["stages"] > 0 and math.isfinite(result.best_mae["mean"])
+    with pytest.raises(MotionpredError, match="loss.stages: expected a weight > 0 for the early outputs"):
+        Config.from_dict({**base, "model": gcn, "loss": {"base": "mpjpe"}})
+    with pytest.raises(MotionpredError, match="loss.stages: expected 0: model 'gcn' predicts in one stage "
+                                              r"\(set model.params.stages"):
+        Config.from_dict({**base, "model": {"name": "gcn"}, "loss": {"base": "mpjpe", "stages": 1.0}})
+    with pytest.raises(MotionpredError, match="loss.stages: expected 0: model 'mlp' predicts in one stage, got 1.0"):
+        Config.from_dict({**base, "model": {"name": "mlp"}, "loss": {"base": "mpjpe", "stages": 1.0}})

@@ -19,8 +19,9 @@ class MotionModel(nn.Module):
 
     config_type: ClassVar[type]
     teacher_forcing: ClassVar[bool] = False  # forward also takes (tgt, teacher_forcing_ratio)
-    # forward also takes observed=True, and then returns (the reconstruction of the last
-    # `observed_frames` observed frames (B, N, D), the prediction (B, T, D))
+    # forward also takes full=True, and then returns a list of whole trajectories (B, N + T, D),
+    # N = `observed_frames`: the reconstruction of the N observed frames it reads, then the
+    # prediction; one per stage (`stages`), the model's last
     reconstructs_observed: ClassVar[bool] = False
 
     def __init__(self, num_joints: int, joint_dim: int, src_len: int, tgt_len: int, **hparams):
@@ -29,6 +30,11 @@ class MotionModel(nn.Module):
         self.num_joints, self.joint_dim = num_joints, joint_dim
         self.src_len, self.tgt_len = src_len, tgt_len
         self.features = num_joints * joint_dim  # D
+
+    @property
+    def stages(self) -> int:
+        """How many trajectories forward(src, full=True) returns (1: the model's own)."""
+        return 1
 
     @property
     def observed_frames(self) -> int:

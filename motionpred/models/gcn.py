@@ -21,8 +21,17 @@ hidden features. LTD observes 10 frames; ``input_frames`` picks that here too, a
 reports it as `observed_frames`, so it trains on windows of input_frames + T frames as LTD and
 PGBIG do, and a protocol scores it on that length's windows (PGBIG's "all" rule). LTD and PGBIG
 also fit the network's reconstruction of the observed frames (the first N of the N + T it
-outputs): ``forward(src, observed=True)`` returns it beside the prediction, for the loss's
+outputs): ``forward(src, full=True)`` returns the whole N + T frame trajectory, for the loss's
 ``observed`` weight (off by default: the losses then see what the metrics score).
+
+PGBIG (Ma et al. 2022) predicts in stages, each a better guess than the one before, and fits the
+early stages to smoothed targets (the true future averaged cumulatively from the first predicted
+frame: three times over for the first of its four stages, then twice, once, not at all).
+``stages`` = S splits the blocks into S equal groups and gives each group but the last an output
+layer of its own (c + A h W of that group's h); ``forward(src, full=True)`` then returns the S
+trajectories, the model's last, for the loss's ``stages`` weight. Unlike PGBIG's stages, which
+each re-encode the previous stage's output, these share one hidden state: the early outputs
+supervise the network's depth, for S - 1 output layers more in training and nothing at inference.
 
 Inside, activations are node-major (D, B, F) rather than LTD's (B, D, F), so that every graph
 convolution is two plain matrix products (`GraphConv`), and each layer's batch norm and tanh are
@@ -61,11 +70,16 @@ class Config:
     # first horizons' error (by 17 % at 80 ms in 5 epochs) but not the later ones' or the
     # validation error that chooses recipes (docs/benchmarks.md, "The GCN on cmu-li")
     linear_skip: bool = False
+    # S: the blocks in S equal groups, each but the last ending in an output of its own that the
+    # loss's `stages` weight fits to PGBIG's smoothed targets (PGBIG: 4 stages); 1: LTD's network
+    stages: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("input_frames", "hidden", "num_blocks"):
+        for name in ("input_frames", "hidden", "num_blocks", "stages"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.num_blocks % self.stages:
+            raise ValueError(f"stages must divide num_blocks = {self.num_blocks}, got {self.stages}")
         if self.dct_coefficients < 0:
             raise ValueError(f"dct_coefficients must be >= 0 (0 = all), got {self.dct_coefficients}")
         if not 0.0 <= self.dropout < 1.0:
@@ -296,11 +310,15 @@ class GCN(MotionModel):
         self.layer_in = GraphLayer(nodes, self.coefficients, cfg.hidden, cfg.dropout)
         self.blocks = nn.Sequential(*(GraphBlock(nodes, cfg.hidden, cfg.dropout) for _ in range(cfg.num_blocks)))
         self.layer_out = GraphConv(nodes, cfg.hidden, self.coefficients)
+        # the output layers of the stages before the last (none by default: LTD's layout)
+        self.stage_out = nn.ModuleList(GraphConv(nodes, cfg.hidden, self.coefficients)
+                                       for _ in range(cfg.stages - 1))
         # zero output weight and bias: the untrained model is the zero-velocity baseline (with all
         # N + T coefficients the padded input's DCT round trip is exact), as for the mlp; LTD
         # initialises them like the others
-        nn.init.zeros_(self.layer_out.weight)
-        nn.init.zeros_(self.layer_out.bias)
+        for layer in (self.layer_out, *self.stage_out):
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
         self.skip = nn.Parameter(torch.zeros(tgt_len, self.frames)) if cfg.linear_skip else None  # (T, N)
 
     @property
@@ -327,28 +345,36 @@ class GCN(MotionModel):
             out = out + torch.matmul(self.skip, x - x[:, -1:])
         return out
 
-    def forward(self, src: torch.Tensor, observed: bool = False):
-        """src (B, S, D) -> the prediction (B, T, D); with observed, (the reconstruction of the N
-        observed frames it reads (B, N, D), the prediction): the whole N + T frame trajectory the
-        network outputs, whose first N frames LTD's and PGBIG's losses fit too."""
-        recon, out = self._forward(src, observed)
-        return (recon, out) if observed else out
+    @property
+    def stages(self) -> int:
+        return len(self.stage_out) + 1
 
-    def _forward(self, src: torch.Tensor, observed: bool) -> tuple[torch.Tensor | None, torch.Tensor]:
+    def forward(self, src: torch.Tensor, full: bool = False):
+        """src (B, S, D) -> the prediction (B, T, D); with full, the list of every stage's whole
+        N + T frame trajectory (B, N + T, D), the model's last: its first N frames are the
+        network's reconstruction of the N observed frames it reads, its last T the prediction."""
         x = src[:, -self.frames:]  # (B, N, D)
         padded = torch.cat([x, x[:, -1:].expand(-1, self.tgt_len, -1)], dim=1)  # (B, N + T, D)
-        # the residual path (DCT, the sum, IDCT) stays in the input's precision under autocast:
+        # the residual path (DCT, the sums, IDCT) stays in the input's precision under autocast:
         # in bfloat16 its rounding alone moves a prediction by about a millimetre
         with torch.autocast(src.device.type, enabled=False):
             c = torch.matmul(self.dct, padded).permute(2, 0, 1)  # (D, B, K): node-major
-        h = self.blocks(self.layer_in(c.contiguous()))  # (D, B, hidden)
-        delta = self.layer_out(h)  # (D, B, K)
+        h = self.layer_in(c.contiguous())  # (D, B, hidden)
+        if full:
+            per_stage = len(self.blocks) // self.stages
+            deltas = []  # each stage's (D, B, K)
+            for stage, layer in enumerate((*self.stage_out, self.layer_out)):
+                h = self.blocks[stage * per_stage:(stage + 1) * per_stage](h)
+                deltas.append(layer(h))
+        else:  # the prediction alone: the early stages' outputs are not needed
+            deltas = [self.layer_out(self.blocks(h))]
         with torch.autocast(src.device.type, enabled=False):
-            c = c + delta.to(c.dtype)
-            idct = self.idct if observed else self.idct[self.frames:]
-            out = torch.matmul(idct, c.permute(1, 2, 0))  # (N + T or T, K) @ (B, K, D) -> (B, ., D)
-            if observed:
-                recon, out = out[:, :self.frames], out[:, self.frames:]
+            idct = self.idct if full else self.idct[self.frames:]
+            # (N + T or T, K) @ (B, K, D) -> (B, N + T or T, D)
+            outs = [torch.matmul(idct, (c + delta.to(c.dtype)).permute(1, 2, 0)) for delta in deltas]
             if self.skip is not None:
-                out = out + torch.matmul(self.skip, x - x[:, -1:])  # (T, N) @ (B, N, D)
-            return (recon if observed else None), out
+                linear = torch.matmul(self.skip, x - x[:, -1:])  # (T, N) @ (B, N, D)
+                if full:  # on the predicted frames only
+                    linear = torch.cat([linear.new_zeros(linear.shape[0], self.frames, linear.shape[2]), linear], 1)
+                outs = [out + linear for out in outs]
+            return outs if full else outs[0]
