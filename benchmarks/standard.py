@@ -68,12 +68,15 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # 1e-2 in 5-epoch runs, same section) and bf16 autocast, so that about 25 epochs fit in the CPU hour
 # on a CPU with bf16 products (AVX-512 or AMX; an AVX2 CPU trains it in float32: 73 windows/s
 # measured on one, about 18 epochs).
+# gcn-xyz-skip is gcn-xyz with the learnt linear map from the observed frames to the predicted
+# ones beside the network (model.params.linear_skip): lower error on the first horizons in
+# 5-epoch runs of two seeds and over an hour, a tie on validation (docs/benchmarks.md).
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 RECIPES: dict[str, dict] = {path.stem: json.loads(path.read_text(encoding="utf-8"))
                             for path in sorted(CONFIGS.glob("*.json"))}
-DEFAULT_RECIPES = ("gcn-xyz", "mlp-xyz", "mlp-aa")
+DEFAULT_RECIPES = ("gcn-xyz-skip", "gcn-xyz", "mlp-xyz", "mlp-aa")
 
 
 def progress(message: str) -> None:

@@ -43,15 +43,16 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
     """`--keep`: the rows of recipes not run now come from the earlier report, each naming where it was
     trained; the rows run now do not."""
     earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    run = next(iter(earlier["models"].values()))["recipe_name"]  # the report's first recipe, run "now"
     now = json.loads(json.dumps(earlier))
-    now.update(git="f" * 40, date="2027-01-01", minutes={"gcn-xyz": 60.0})
+    now.update(git="f" * 40, date="2027-01-01", minutes={run: 60.0})
     now["models"] = {k: dict(m, scored={"date": now["date"], "git": now["git"], "machine": now["machine"]})
-                     for k, m in earlier["models"].items() if m["recipe_name"] == "gcn-xyz"}
-    standard.keep_rows(now, earlier, ["gcn-xyz"])
+                     for k, m in earlier["models"].items() if m["recipe_name"] == run}
+    standard.keep_rows(now, earlier, [run])
     assert list(now["models"]) == list(earlier["models"])  # the run's rows first, then the kept ones in order
-    assert now["minutes"] == {"gcn-xyz": 60.0, **{k: v for k, v in earlier["minutes"].items() if k != "gcn-xyz"}}
+    assert now["minutes"] == {run: 60.0, **{k: v for k, v in earlier["minutes"].items() if k != run}}
     for key, model in now["models"].items():
-        assert standard._kept(now, model) == (model["recipe_name"] != "gcn-xyz"), key
+        assert standard._kept(now, model) == (model["recipe_name"] != run), key
     text = standard.markdown(now)
     for section in text.split("\n## ")[1:]:
         title = section.splitlines()[0]
@@ -59,7 +60,7 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
             continue
         scored = now["models"][title]["scored"]
         kept = f"Kept from an earlier report: trained and scored on {scored['date']} at commit `{scored['git']}`"
-        assert (kept in section) == (not title.startswith("gcn-xyz")), title
+        assert (kept in section) == (now["models"][title]["recipe_name"] != run), title
     # kept once, kept again: the row keeps its own provenance, not the second report's
     later = json.loads(json.dumps(now))
     later.update(git="e" * 40, models={})
@@ -67,4 +68,4 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
     assert later["models"]["mlp-xyz"]["scored"] == now["models"]["mlp-xyz"]["scored"]
     assert earlier["models"]["mlp-xyz"].get("scored", {"git": earlier["git"]})["git"] == \
         now["models"]["mlp-xyz"]["scored"]["git"]
-    assert later["models"]["gcn-xyz"]["scored"]["git"] == "f" * 40
+    assert later["models"][run]["scored"]["git"] == "f" * 40
