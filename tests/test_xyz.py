@@ -203,6 +203,11 @@ def test_the_stages_loss_fits_each_early_stage_to_a_target_smoothed_once_more(h3
     dist = lambda a, b: (a - b).reshape(3, 11, 4, 3).norm(dim=-1).mean()  # noqa: E731
     torch.testing.assert_close(parts["stages"], 0.5 * (dist(outs[0], twice) + dist(outs[1], once)))
     torch.testing.assert_close(total, parts["mpjpe"] + parts["stages"])
+    # in training every parameter gets a gradient, the early stages' output layers by this loss alone
+    model.train()
+    *early, whole = model(src, full=True)
+    fn(whole[:, 6:], tgt, src, None, early)[0].backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
 
     base = {"data": {"path": str(h36m.root), "representation": "xyz", "train_stride": 5},
             "train": {"epochs": 1, "batch_size": 64, "tensorboard": False}}
