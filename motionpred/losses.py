@@ -5,7 +5,10 @@ A loss is given as a spec string, e.g. ``mse``, ``mse+outlier:vel=0.1,acc=0.1`` 
 paper's settings, ``paper-outlier`` ...). Base losses: ``mse``, ``l1``, ``smooth_l1`` (on the
 model's de-normalised output, i.e. radians for axis-angle; ``mse:space=zscore`` on its z-scored
 output, as the paper's code), ``geodesic`` (mean rotation angle between predicted and true joint
-rotations, Gui et al. 2018) and ``mpjpe``.
+rotations, Gui et al. 2018) and ``mpjpe``. Two base options fit more than the prediction, for a
+model that outputs it (the gcn): ``observed=W`` its reconstruction of the observed frames it
+reads (LTD, PGBIG), ``stages=W`` the outputs of its early stages against PGBIG's smoothed
+targets (`smoothed`).
 
 Kinematic terms act on the predicted axis-angle in radians, with statistics of the training split
 in the same units (the paper's code compared normalised outputs with radian statistics; this
