@@ -92,8 +92,11 @@ def git_commit() -> str | None:
 
 
 def machine() -> dict:
+    # the model name alone does not tell two CPUs apart ("AMD EPYC" with AVX-512 and with AVX2 only);
+    # torch's kernels do, and they decide whether a bf16 recipe runs in bf16 or float32
     return {"python": platform.python_version(), "torch": torch.__version__, "cpu": cpu_model(),
-            "cores": os.cpu_count(), "threads": torch.get_num_threads()}
+            "kernels": torch.backends.cpu.get_cpu_capability(), "cores": os.cpu_count(),
+            "threads": torch.get_num_threads()}
 
 
 def recipe_config(name: str, data: Path, minutes: float, seed: int, threads: int) -> Config:
@@ -169,9 +172,19 @@ def _cell(value: float, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
+def trained_on(result: dict, model: dict) -> str:
+    """When, how long and in what precision on which CPU a row was trained: rows kept from earlier
+    reports may come from other machines, so the summary names each one's."""
+    t = model["train"]
+    where = model.get("scored", {}).get("machine", result["machine"])
+    cpu = where.get("cpu", "?") + (f" ({where['kernels']})" if where.get("kernels") else "")
+    date = model.get("scored", {}).get("date", result["date"])
+    return f"{date}, {t['epochs']} epochs, {t.get('precision') or 'precision not recorded'}, {cpu}"
+
+
 def summary(result: dict) -> list[str]:
     """The first table a reader wants: every scored row's 3d-all mean over the six actions beside
-    PGBIG's and zero-velocity's."""
+    PGBIG's and zero-velocity's, and where each row was trained."""
     rows, labels, pub_row = [], None, None
     zeros: dict[int, tuple[dict, list[str]]] = {}  # observed frames -> zero-velocity's means, its rows
     for name, model in result["models"].items():
@@ -182,8 +195,8 @@ def summary(result: dict) -> list[str]:
         six = cmp["means"]["mean of the six"]
         rows.append(f"| {name} | " + " | ".join(_cell(six[lab]["ours"]) for lab in labels)
                     + f" | {sum(v['met'] for r in cmp['per_action'].values() for v in r.values())} of "
-                    f"{sum(len(r) for r in cmp['per_action'].values())} |")
-        pub_row = f"| {cmp['method']} | " + " | ".join(_cell(six[lab]["published"]) for lab in labels) + " | |"
+                    f"{sum(len(r) for r in cmp['per_action'].values())} | {trained_on(result, model)} |")
+        pub_row = f"| {cmp['method']} | " + " | ".join(_cell(six[lab]["published"]) for lab in labels) + " | | |"
         table = model["report"]["tables"][MAIN_TABLE]
         observed = table.get("observed_frames", model["report"]["src_len"])
         names = zeros.setdefault(observed, (table["zero_velocity"]["mean"], []))[1]
@@ -195,12 +208,15 @@ def summary(result: dict) -> list[str]:
     for observed, (zero, names) in sorted(zeros.items()):
         # one row per window set: a model that reads fewer observed frames has more windows
         which = "" if len(zeros) == 1 else f" (windows of {observed} observed frames: {', '.join(names)})"
-        zero_rows.append(f"| zero-velocity{which} | " + " | ".join(_cell(zero[lab]) for lab in labels) + " | |")
+        zero_rows.append(f"| zero-velocity{which} | " + " | ".join(_cell(zero[lab]) for lab in labels) + " | | |")
     return ["## Summary: 3d-all, mean of the six actions (mm)", "",
-            "| row | " + " | ".join(f"{lab} ms" for lab in labels) + " | cells at or below PGBIG |",
-            "|---|" + "---|" * (len(labels) + 1), *rows, pub_row, *zero_rows, "",
+            "| row | " + " | ".join(f"{lab} ms" for lab in labels) + " | cells at or below PGBIG | trained |",
+            "|---|" + "---|" * (len(labels) + 2), *rows, pub_row, *zero_rows, "",
             "Rows named `(last epoch)` score the checkpoint at the end of the training budget instead of the "
-            "validation-chosen one; neither choice looks at test windows.", ""]
+            "validation-chosen one; neither choice looks at test windows. The `trained` column names the day, "
+            "the epochs the budget held, the precision and the CPU (with torch's kernels where recorded) of each "
+            "row: rows kept from earlier reports may come from another CPU, and a CPU without bf16 products "
+            "trains a bf16 recipe in float32, with fewer epochs in the same minutes.", ""]
 
 
 def _kept(result: dict, model: dict) -> bool:

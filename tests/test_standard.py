@@ -61,6 +61,14 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
         scored = now["models"][title]["scored"]
         kept = f"Kept from an earlier report: trained and scored on {scored['date']} at commit `{scored['git']}`"
         assert (kept in section) == (now["models"][title]["recipe_name"] != run), title
+    # the summary names each row's own day and CPU, the run's and the kept ones'
+    rows = {line.split(" | ")[0][2:]: line for line in text.split("## Summary")[1].split("\n## ")[0].splitlines()
+            if line.startswith("| ") and " | " in line}
+    for key, model in now["models"].items():
+        if "comparison" in model:
+            assert rows[key].endswith(f"| {model['scored']['date']}, {model['train']['epochs']} epochs, "
+                                      f"{model['train'].get('precision') or 'precision not recorded'}, "
+                                      f"{model['scored']['machine']['cpu']} |"), key
     # kept once, kept again: the row keeps its own provenance, not the second report's
     later = json.loads(json.dumps(now))
     later.update(git="e" * 40, models={})
