@@ -62,6 +62,7 @@ class OptimConfig:
     grad_clip: float = 1.0  # max gradient norm, applied before the step (0: off)
     schedule: str = "constant"  # constant | cosine (lr -> min_lr over the run)
     min_lr: float = 0.0  # cosine: the lr at the end of the run
+    ema: float = 0.0  # decay of an exponential moving average of the weights per step (0: off); validated and saved
 
 
 @dataclass
@@ -145,6 +146,7 @@ class Config:
         check.number("optim.grad_clip", o.grad_clip, at_least=0)
         check.choice("optim.schedule", o.schedule, SCHEDULES)
         check.number("optim.min_lr", o.min_lr, at_least=0)
+        check.number("optim.ema", o.ema, at_least=0, below=1)
         if o.schedule == "cosine" and o.name == "noam":
             check.fail("optim.schedule", "constant with noam (noam has its own schedule)", o.schedule)
         check.integer("train.epochs", t.epochs, at_least=1)

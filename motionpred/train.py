@@ -5,6 +5,11 @@ Writes into the run folder: ``config.json``, ``metrics.jsonl`` (one line per epo
 TensorBoard events under ``tb/`` when tensorboard is installed. ``resume=True`` continues a run
 from its ``last.pt`` (model, optimizer, schedule, RNG, epoch, elapsed time).
 
+``optim.ema`` > 0 keeps an exponential moving average of the weights (torch.optim.swa_utils'
+AveragedModel, updated after every step; BatchNorm statistics averaged too). The average is what
+is validated, chosen and saved as the checkpoint's ``state_dict``, so evaluate, predict and
+export use it unchanged; the trained weights travel beside it (``trained_state_dict``) for resume.
+
 A run folder is always resumable or clearly restartable, whenever the process is killed:
 - one process writes it at a time (`FOLDER/.motionpred.lock`; a second exits naming the holder);
 - every file is written to a temporary name and renamed; temporaries a kill left are removed on
@@ -368,6 +373,13 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     fit_whole = cfg.loss.observed > 0 or cfg.loss.stages > 0
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
+    ema = None
+    if cfg.optim.ema > 0 and trainable:
+        ema = torch.optim.swa_utils.AveragedModel(
+            model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.optim.ema), use_buffers=True)
+    # what is validated and saved: the average where there is one
+    kept_model = model if ema is None else ema.module
+    val_predictor = predictor if ema is None else dataclasses.replace(predictor, model=kept_model)
     horizons = default_horizons(data.tgt_len)
     # the checkpoint is chosen on the error averaged over the validation actions the test tables
     # score (evaluate.scored_actions: the windows are spread unevenly over actions), where the
@@ -381,7 +393,10 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     # history: the metrics.jsonl records, kept in the checkpoint so the two always agree
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": None, "bad_epochs": 0, "history": []}
     if ckpt is not None:
-        model.load_state_dict(ckpt["state_dict"])
+        model.load_state_dict(ckpt.get("trained_state_dict", ckpt["state_dict"]))
+        if ema is not None:
+            ema.module.load_state_dict(ckpt["state_dict"])
+            ema.n_averaged.fill_(ckpt["ema_steps"])
         if optimizer is not None:
             optimizer.load_state_dict(ckpt["optimizer"])
             scheduler.load_state_dict(ckpt["scheduler"])
@@ -422,7 +437,10 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                 "model": {"name": cfg.model.name, "params": dict(cfg.model.params), "num_joints": num_joints,
                           "joint_dim": jd, "src_len": data.src_len, "tgt_len": data.tgt_len, "representation": rep,
                           "xyz_joints": data.xyz_joints if positions else None},
-                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                "state_dict": {k: v.detach().cpu() for k, v in kept_model.state_dict().items()},
+                **({} if ema is None else
+                   {"trained_state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                    "ema_steps": int(ema.n_averaged)}),
                 "normalization": normalizer.state(),
                 "kinematics": data.meta["kinematics"],
                 "data": {"path": str(data.root), "fps": data.fps, "skeleton": data.skeleton.to_dict(),
@@ -499,6 +517,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     optimizer.step()
                     if cfg.optim.schedule != "cosine":  # the cosine lr is set before each step (above)
                         scheduler.step()
+                    if ema is not None:
+                        ema.update_parameters(model)
                 state["step"] += 1
                 for k, v in parts.items():  # kept on the device: no synchronisation per batch
                     sums[k] = sums.get(k, 0.0) + v.detach() * src.shape[0]
@@ -532,7 +552,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     break
                 continue
             if len(val_set):
-                record.update(_validation_metrics(predictor, val_set, data, t.eval_batch_size, bf16, loss_fn))
+                record.update(_validation_metrics(val_predictor, val_set, data, t.eval_batch_size, bf16, loss_fn))
                 score_now = record[val_key][score_key]
             else:
                 score_now = record["train_loss"]

@@ -89,6 +89,7 @@ TRAIN_CASES = [
     (["--set", "optim.weight_decay=-1"], "config optim.weight_decay: expected a finite number >= 0, got -1.0"),
     (["--set", "optim.weight_decay=NaN"], "config optim.weight_decay: expected a finite number >= 0, got nan"),
     (["--set", "optim.momentum=1"], "config optim.momentum: expected a number in [0, 1), got 1.0"),
+    (["--set", "optim.ema=1"], "config optim.ema: expected a number in [0, 1), got 1.0"),
     (["--set", "optim.warmup=0"], "config optim.warmup: expected an integer >= 1, got 0"),
     (["--set", "optim.grad_clip=-1"], "config optim.grad_clip: expected a finite number >= 0, got -1.0"),
     (["--set", "optim.grad_clip=Infinity"], "config optim.grad_clip: expected a finite number >= 0, got inf"),

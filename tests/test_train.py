@@ -392,3 +392,34 @@ def test_bf16_autocast_only_where_the_hardware_has_bf16_products(tiny_prepared, 
         assert not warnings
     else:
         assert len(warnings) == 1 and warnings[0].startswith("train.bf16: ") and "float32" in warnings[0]
+
+
+def test_ema_saves_the_moving_average_of_the_weights_after_each_step(tiny_prepared, tmp_path):
+    """optim.ema=d: the checkpoint's weights are E_1 = W_1, E_k = d E_(k-1) + (1 - d) W_k over the
+    weights W_k after each step (one step an epoch here), the trained W_k beside them; a resumed
+    run continues both."""
+    def run(name: str, epochs: int, ema: float = 0.0, resume: bool = False) -> dict:
+        cfg = config(tiny_prepared, epochs=epochs, batch_size=100_000)  # one batch: one step an epoch
+        cfg.optim.ema = ema
+        train(cfg, tmp_path / name, resume=resume, progress=False)
+        return torch.load(tmp_path / name / "last.pt", weights_only=True)
+
+    w1, w2, w3 = (run(f"plain{k}", k)["state_dict"] for k in (1, 2, 3))
+    assert any(not torch.equal(w1[k], w2[k]) for k in w1)  # the steps moved the weights
+    averaged = run("ema", 3, ema=0.75)
+    for k in w1:
+        if not w1[k].is_floating_point():
+            continue
+        expected = 0.75 * (0.75 * w1[k].double() + 0.25 * w2[k].double()) + 0.25 * w3[k].double()
+        torch.testing.assert_close(averaged["state_dict"][k].double(), expected, rtol=1e-5, atol=1e-6)
+        assert torch.equal(averaged["trained_state_dict"][k], w3[k]), k
+    assert averaged["ema_steps"] == 3
+    run("part", 1, ema=0.75)
+    resumed = run("part", 3, ema=0.75, resume=True)
+    for k in averaged["state_dict"]:
+        assert torch.equal(resumed["state_dict"][k], averaged["state_dict"][k]), k
+        assert torch.equal(resumed["trained_state_dict"][k], averaged["trained_state_dict"][k]), k
+    # what evaluate and predict load is the average
+    predictor = Predictor.from_checkpoint(tmp_path / "ema" / "last.pt")
+    for k, v in predictor.model.state_dict().items():
+        assert torch.equal(v.cpu(), averaged["state_dict"][k]), k
