@@ -71,12 +71,15 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # gcn-xyz-skip is gcn-xyz with the learnt linear map from the observed frames to the predicted
 # ones beside the network (model.params.linear_skip): lower error on the first horizons in
 # 5-epoch runs of two seeds and over an hour, a tie on validation (docs/benchmarks.md).
+# gcn-xyz-skip-stages adds PGBIG's progressive stages (model.params.stages=4, each early stage
+# fitted to PGBIG's smoothed targets, loss.stages=1): the lowest validation error in 5-epoch runs
+# of two seeds and over an hour, where it is also lower on the test windows up to 560 ms.
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 RECIPES: dict[str, dict] = {path.stem: json.loads(path.read_text(encoding="utf-8"))
                             for path in sorted(CONFIGS.glob("*.json"))}
-DEFAULT_RECIPES = ("gcn-xyz-skip", "gcn-xyz", "mlp-xyz", "mlp-aa")
+DEFAULT_RECIPES = ("gcn-xyz-skip-stages", "gcn-xyz-skip", "gcn-xyz", "mlp-xyz", "mlp-aa")
 
 
 def progress(message: str) -> None:
