@@ -394,12 +394,15 @@ def test_bf16_autocast_only_where_the_hardware_has_bf16_products(tiny_prepared, 
         assert len(warnings) == 1 and warnings[0].startswith("train.bf16: ") and "float32" in warnings[0]
 
 
-def test_ema_saves_the_moving_average_of_the_weights_after_each_step(tiny_prepared, tmp_path):
+@pytest.mark.parametrize("model", ["mlp", "gcn"])  # the gcn's batch norms: their statistics are averaged too
+def test_ema_saves_the_moving_average_of_the_weights_after_each_step(tiny_prepared, tmp_path, model):
     """optim.ema=d: the checkpoint's weights are E_1 = W_1, E_k = d E_(k-1) + (1 - d) W_k over the
     weights W_k after each step (one step an epoch here), the trained W_k beside them; a resumed
     run continues both."""
     def run(name: str, epochs: int, ema: float = 0.0, resume: bool = False) -> dict:
-        cfg = config(tiny_prepared, epochs=epochs, batch_size=100_000)  # one batch: one step an epoch
+        cfg = config(tiny_prepared, model, epochs=epochs, batch_size=100_000)  # one batch: one step an epoch
+        if model == "gcn":
+            cfg.model.params = {"hidden": 16, "num_blocks": 1}
         cfg.optim.ema = ema
         train(cfg, tmp_path / name, resume=resume, progress=False)
         return torch.load(tmp_path / name / "last.pt", weights_only=True)
