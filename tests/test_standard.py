@@ -66,9 +66,11 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
             if line.startswith("| ") and " | " in line}
     for key, model in now["models"].items():
         if "comparison" in model:
+            machine = model["scored"]["machine"]
+            cpu = machine["cpu"] + (f" ({machine['kernels']})" if "kernels" in machine else "")  # recorded since 4309cf7
             assert rows[key].endswith(f"| {model['scored']['date']}, {model['train']['epochs']} epochs, "
                                       f"{model['train'].get('precision') or 'precision not recorded'}, "
-                                      f"{model['scored']['machine']['cpu']} |"), key
+                                      f"{cpu} |"), key
     # kept once, kept again: the row keeps its own provenance, not the second report's
     later = json.loads(json.dumps(now))
     later.update(git="e" * 40, models={})
