@@ -76,9 +76,9 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # of two seeds and over an hour, where it is also lower on the test windows up to 560 ms.
 # gcn-xyz-skip-stages-drop3 is that recipe with PGBIG's dropout 0.3, gcn-xyz-skip-stages-ema with a
 # moving average of the weights (optim.ema=0.999, about five epochs' steps), -mirror and -reverse
-# with left-right mirroring or time reversal of half the training windows (data.augment); the
-# hours of drop3, ema and reverse are in docs/benchmarks.md, "The GCN on cmu-li" (mirror's was not
-# run: mirroring raised the validation error in 5-epoch runs there).
+# with left-right mirroring or time reversal of half the training windows (data.augment),
+# -reencode with PGBIG's re-encoding of each stage's output as the next stage's input
+# (model.params.reencode); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

@@ -421,17 +421,22 @@ def test_gcn_residual_path_is_not_rounded_under_bf16_autocast():
     torch.testing.assert_close(out, src[:, -1:].expand(2, 6, 15), atol=1e-4, rtol=0)
 
 
+@pytest.mark.parametrize("params", [{}, {"stages": 2, "reencode": True, "linear_skip": True}],
+                         ids=["ltd", "reencoding-stages"])
 @pytest.mark.parametrize("mode", ["train", "eval"])
-def test_gcn_node_major_layers_compute_ltds_function(mode):
+def test_gcn_node_major_layers_compute_ltds_function(mode, params):
     """forward (node-major activations, the fused batch norm + tanh) against reference_forward
     (LTD's (B, D, F) layout through nn.BatchNorm1d and torch.tanh), without dropout: the same
-    outputs, gradients and running statistics."""
+    outputs, gradients and running statistics; also with PGBIG's re-encoding stages."""
     import copy
 
     torch.manual_seed(0)
-    model = models.build("gcn", 5, 3, 20, 6, hidden=32, num_blocks=2, input_frames=8, dropout=0.0)
-    for p in model.layer_out.parameters():
-        nn.init.normal_(p, 0, 0.05)
+    model = models.build("gcn", 5, 3, 20, 6, hidden=32, num_blocks=2, input_frames=8, dropout=0.0, **params)
+    for layer in (model.layer_out, *model.stage_out):
+        for p in layer.parameters():
+            nn.init.normal_(p, 0, 0.05)
+    if model.skip is not None:
+        nn.init.normal_(model.skip, 0, 0.05)
     for _ in range(2):  # running statistics away from their initial values
         model.train()(torch.randn(16, 20, 15))
     reference = copy.deepcopy(model)
@@ -447,6 +452,35 @@ def test_gcn_node_major_layers_compute_ltds_function(mode):
         torch.testing.assert_close(p.grad, q.grad, atol=1e-5 * q.grad.abs().max().item(), rtol=1e-4, msg=name)
     for (name, b), c in zip(model.named_buffers(), reference.buffers()):
         torch.testing.assert_close(b, c, atol=1e-6, rtol=1e-5, msg=name)
+
+
+def test_gcn_reencoding_stages_start_at_zero_velocity_and_add_the_skip_once():
+    """With ``reencode`` each stage reads the DCT of the previous stage's whole output. Untrained
+    (zero output layers) the model is still zero-velocity, and with the skip set to constant
+    velocity it is x_N + (t + 1)(x_N - x_{N-1}): the skip goes in once, however many stages carry
+    it. In training every parameter gets a gradient, the stages' input layers included; without
+    stages to re-encode the option is refused."""
+    n, t = 6, 4
+    model = models.build("gcn", 2, 3, 10, t, hidden=8, num_blocks=3, input_frames=n, stages=3,
+                         reencode=True, linear_skip=True).eval()
+    assert len(model.stage_in) == 2
+    src = torch.randn(3, 10, 6)
+    with torch.no_grad():
+        torch.testing.assert_close(model(src), src[:, -1:].expand(3, t, 6), atol=1e-5, rtol=0)
+        model.skip[:, n - 2] = -torch.arange(1, t + 1, dtype=torch.float32)
+        steps = torch.arange(1, t + 1, dtype=torch.float32).view(1, t, 1)
+        expected = src[:, -1:] + steps * (src[:, -1:] - src[:, -2:-1])
+        torch.testing.assert_close(model(src), expected, atol=1e-5, rtol=1e-5)
+        wholes = model(src, full=True)
+        assert [w.shape for w in wholes] == [(3, n + t, 6)] * 3
+        torch.testing.assert_close(wholes[-1][:, n:], model(src), atol=0, rtol=0)
+    for layer in (model.layer_out, *model.stage_out):
+        nn.init.normal_(layer.weight, 0.0, 0.1)
+    model.train()
+    sum(w.square().mean() for w in model(src, full=True)).backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
+    with pytest.raises(ValueError, match="reencode needs stages >= 2"):
+        models.build("gcn", 2, 3, 10, t, reencode=True)
 
 
 def test_gcn_tanh_is_torchs():

@@ -32,6 +32,10 @@ layer of its own (c + A h W of that group's h); ``forward(src, full=True)`` then
 trajectories, the model's last, for the loss's ``stages`` weight. Unlike PGBIG's stages, which
 each re-encode the previous stage's output, these share one hidden state: the early outputs
 supervise the network's depth, for S - 1 output layers more in training and nothing at inference.
+With ``reencode``, each stage after the first reads, as PGBIG's do, the DCT of the previous stage's
+whole N + T frame output through an input layer of its own (S - 1 input layers more), and adds
+its output to that trajectory's coefficients: every stage then runs at inference, and the linear
+skip is added once, to the first stage's output, which carries it on.
 
 Inside, activations are node-major (D, B, F) rather than LTD's (B, D, F), so that every graph
 convolution is two plain matrix products (`GraphConv`), and each layer's batch norm and tanh are
@@ -73,6 +77,9 @@ class Config:
     # S: the blocks in S equal groups, each but the last ending in an output of its own that the
     # loss's `stages` weight fits to PGBIG's smoothed targets (PGBIG: 4 stages); 1: LTD's network
     stages: int = 1
+    # each stage after the first re-encodes the previous stage's output trajectory (PGBIG's
+    # stages) instead of continuing the first stage's hidden state; needs stages >= 2
+    reencode: bool = False
 
     def __post_init__(self) -> None:
         for name in ("input_frames", "hidden", "num_blocks", "stages"):
@@ -80,6 +87,9 @@ class Config:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.num_blocks % self.stages:
             raise ValueError(f"stages must divide num_blocks = {self.num_blocks}, got {self.stages}")
+        if self.reencode and self.stages < 2:
+            raise ValueError(f"reencode needs stages >= 2 (it re-encodes each stage's output for the next), "
+                             f"got stages = {self.stages}")
         if self.dct_coefficients < 0:
             raise ValueError(f"dct_coefficients must be >= 0 (0 = all), got {self.dct_coefficients}")
         if not 0.0 <= self.dropout < 1.0:
@@ -316,6 +326,9 @@ class GCN(MotionModel):
         # zero output weight and bias: the untrained model is the zero-velocity baseline (with all
         # N + T coefficients the padded input's DCT round trip is exact), as for the mlp; LTD
         # initialises them like the others
+        # with reencode: the input layers of the stages after the first
+        self.stage_in = nn.ModuleList(GraphLayer(nodes, self.coefficients, cfg.hidden, cfg.dropout)
+                                      for _ in range(cfg.stages - 1)) if cfg.reencode else None
         for layer in (self.layer_out, *self.stage_out):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
@@ -338,6 +351,18 @@ class GCN(MotionModel):
         padded = torch.cat([x, x[:, -1:].expand(-1, self.tgt_len, -1)], dim=1)
         c = torch.matmul(self.dct, padded).transpose(1, 2)  # (B, D, K)
         h = self.layer_in.reference_forward(c)
+        if self.stage_in is not None:  # each stage re-encodes the previous one's trajectory
+            per_stage = len(self.blocks) // self.stages
+            for stage, layer in enumerate((*self.stage_out, self.layer_out)):
+                if stage:
+                    c = torch.matmul(self.dct, whole).transpose(1, 2)
+                    h = self.stage_in[stage - 1].reference_forward(c)
+                for block in self.blocks[stage * per_stage:(stage + 1) * per_stage]:
+                    h = block.reference_forward(h)
+                whole = torch.matmul(self.idct, (c + layer.reference_forward(h)).transpose(1, 2))
+                if stage == 0 and self.skip is not None:
+                    whole = whole + torch.cat([torch.zeros_like(x), torch.matmul(self.skip, x - x[:, -1:])], 1)
+            return whole[:, self.frames:]
         for block in self.blocks:
             h = block.reference_forward(h)
         out = torch.matmul(self.idct[self.frames:], (c + self.layer_out.reference_forward(h)).transpose(1, 2))
@@ -360,6 +385,8 @@ class GCN(MotionModel):
         with torch.autocast(src.device.type, enabled=False):
             c = torch.matmul(self.dct, padded).permute(2, 0, 1)  # (D, B, K): node-major
         h = self.layer_in(c.contiguous())  # (D, B, hidden)
+        if self.stage_in is not None:
+            return self._reencoding_stages(x, c, h, full)
         if full:
             per_stage = len(self.blocks) // self.stages
             deltas = []  # each stage's (D, B, K)
@@ -378,3 +405,22 @@ class GCN(MotionModel):
                     linear = torch.cat([linear.new_zeros(linear.shape[0], self.frames, linear.shape[2]), linear], 1)
                 outs = [out + linear for out in outs]
             return outs if full else outs[0]
+
+    def _reencoding_stages(self, x: torch.Tensor, c: torch.Tensor, h: torch.Tensor, full: bool):
+        """forward with ``reencode``: x (B, N, D) the observed frames read, c (D, B, K) their
+        padded trajectory's coefficients, h (D, B, hidden) the first stage's input layer's output."""
+        per_stage = len(self.blocks) // self.stages
+        wholes = []  # each stage's (B, N + T, D)
+        for stage, layer in enumerate((*self.stage_out, self.layer_out)):
+            if stage:
+                with torch.autocast(x.device.type, enabled=False):
+                    c = torch.matmul(self.dct, wholes[-1]).permute(2, 0, 1)  # (D, B, K)
+                h = self.stage_in[stage - 1](c.contiguous())
+            delta = layer(self.blocks[stage * per_stage:(stage + 1) * per_stage](h))
+            with torch.autocast(x.device.type, enabled=False):
+                whole = torch.matmul(self.idct, (c + delta.to(c.dtype)).permute(1, 2, 0))
+                if stage == 0 and self.skip is not None:  # once: the later stages carry it on
+                    linear = torch.matmul(self.skip, x - x[:, -1:])  # (T, N) @ (B, N, D)
+                    whole = whole + torch.cat([torch.zeros_like(x), linear], 1)
+            wholes.append(whole)
+        return wholes if full else wholes[-1][:, self.frames:]
