@@ -68,11 +68,15 @@ def cmd_prepare(args: argparse.Namespace) -> int:
             raise MotionpredError(f"{', '.join(fixed)}: the {args.protocol} protocol fixes "
                                   f"{'it' if len(fixed) == 1 else 'them'}; only --src-len and --tgt-len may be given "
                                   "with --protocol")
+        chosen = {"validation": args.validation} if args.validation else {}
         summary = prepare_protocol(args.sources, args.out, args.protocol, args.src_len, args.tgt_len,
-                                   strict=args.strict, progress=not args.quiet, overwrite=args.overwrite)
+                                   strict=args.strict, progress=not args.quiet, overwrite=args.overwrite, **chosen)
         _print_summary(summary.rows)
         _print_protocol_folder(summary.out)
     else:
+        if args.validation:
+            raise MotionpredError("--validation: only with --protocol (without one, --split chooses the "
+                                  "validation files)")
         cfg = _prepare_config(args)
         summary = prepare(args.sources, args.out, cfg, progress=not args.quiet, overwrite=args.overwrite)
         _print_summary(summary.rows)
@@ -681,6 +685,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the prepared folder to write")
     p.add_argument("--protocol", help="a benchmark protocol (see `motionpred protocols`): it fixes the files, "
                    "splits, frame rate, lengths and test windows; only --src-len/--tgt-len may be changed")
+    p.add_argument("--validation", metavar="RULE", help="with a --protocol that has no validation files (cmu-li): tail (the end "
+                   "of each action's longest training file; the default) or file (one whole training file of "
+                   "each action with at least 3, a recording never trained on, as the test files are)")
     p.add_argument("--format", help="force a reader (expmap, bvh, asfamc, amass, dip, npz)")
     p.add_argument("--fps", type=float, help=f"target frame rate (default {pc.fps:g})")
     p.add_argument("--src-len", type=int, help=f"observed frames (default {pc.src_len}, or the protocol's)")

@@ -930,6 +930,12 @@ def prepare(sources: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: P
 # which are short (cmu-li: 10 % of an action's frames), so every window start is taken there.
 PROTOCOL_VALIDATION_STRIDE = 5
 VALIDATION_TAIL_STRIDE = 1
+# How a protocol without validation files holds out validation windows (prepare_protocol's
+# `validation`): "tail", the end of each action's longest training file; "file", for an action
+# with at least VALIDATION_FILE_MIN_FILES training files, one whole file (a recording the model
+# never trains on, as each test file is), the others keeping the tail rule.
+VALIDATION_RULES = ("tail", "file")
+VALIDATION_FILE_MIN_FILES = 3
 
 
 def _position_statistics(clips: Iterable[np.ndarray]) -> dict:
@@ -979,7 +985,7 @@ def _expected_joints(protocol: protocols.Protocol) -> int:
 
 def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLike, name: str,
                      src_len: int | None = None, tgt_len: int | None = None, *, strict: bool = False,
-                     progress: bool = True, overwrite: bool = False) -> PrepareSummary:
+                     progress: bool = True, overwrite: bool = False, validation: str = "tail") -> PrepareSummary:
     """Prepare the files of benchmark protocol `name` (see motionpred.protocols) into `out`.
 
     Unlike `prepare`, everything that decides a published number comes from the protocol: which
@@ -989,8 +995,16 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
     (``positions.npy``, mm). `src_len`/`tgt_len` override the protocol's lengths (e.g. 10 -> 25).
     Files the protocol does not use are passed over; a file that does not fit it (another column
     count) is an error; an unreadable file is skipped with its reason unless `strict`. Missing
-    actions are listed in meta.json (``protocol.missing``)."""
+    actions are listed in meta.json (``protocol.missing``). `validation` ("tail" or "file", see
+    VALIDATION_RULES) chooses the validation windows of a protocol without validation files."""
     protocol = protocols.get(name)
+    if validation not in VALIDATION_RULES:
+        raise MotionpredError(f"validation: expected one of {', '.join(VALIDATION_RULES)}, got {validation!r}")
+    if validation != "tail" and not protocol.validation_tail:
+        raise MotionpredError(f"validation: the {name} protocol has validation files of its own, so its "
+                              f"validation windows are theirs; {validation!r} applies to a protocol without "
+                              "(cmu-li)")
+    validation_rule = validation  # the name `validation` is the windows' list below
     if name == "cmu60":
         cfg = PrepareConfig(strict=strict)
         if src_len is not None:
@@ -1051,7 +1065,7 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
     clip_meta, rot_parts, trans_parts, pos_parts = [], [], [], []
     has_translation = all(m.root_translation is not None for _, _, _, m, _ in loaded)
     offset = 0
-    held_out = _validation_tails(protocol, loaded, window)
+    held_out = _validation_tails(protocol, loaded, window, validation_rule)
     for root, path, role, motion, step in loaded:
         aa = motion.rotations[::step]  # (T, J, 3): rows 0, step, 2 step, ...
         trans = motion.root_translation[::step] if has_translation else None
@@ -1059,7 +1073,9 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
         rel = path.relative_to(root).with_suffix("").as_posix()
         pieces = [(role.split, 0, len(aa), rel)]
         held = held_out.get(path, 0)
-        if held:
+        if held >= len(aa):  # the whole file
+            pieces = [("validation", 0, len(aa), rel)]
+        elif held:
             pieces = [("train", 0, len(aa) - held, rel), ("validation", len(aa) - held, len(aa), rel + "#tail")]
         for split, first, last, clip_name in pieces:
             clip_meta.append({"name": clip_name, "source": str(path), "split": split, "action": role.action,
@@ -1100,9 +1116,7 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
         "name": name, "src_len": src_len, "tgt_len": tgt_len, "fps": protocol.fps,
         "label_ms_per_frame": protocol.label_ms_per_frame, "real_ms_per_frame": protocol.real_ms_per_frame,
         "windows": rule_windows, "xyz_joints": list(fill.used), "position_units": "mm",
-        "validation": (f"the last {protocol.validation_tail:.0%} of each action's training frames (at least one "
-                       f"window), from its longest training file; windows every {val_stride} frame"
-                       f"{'s' if val_stride > 1 else ''}") if protocol.validation_tail else
+        "validation": _validation_text(protocol, validation_rule, val_stride) if protocol.validation_tail else
                       f"the protocol's validation files, windows every {val_stride} frames",
         "missing": _missing_actions(protocol, clip_meta), "ignored_files": ignored,
     }
@@ -1133,10 +1147,23 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
     return PrepareSummary(out=out, rows=data.summary_rows(), dropped_windows=0, skipped=skipped)
 
 
-def _validation_tails(protocol: protocols.Protocol, loaded: list, window: int) -> dict[Path, int]:
+def _validation_text(protocol: protocols.Protocol, rule: str, stride: int) -> str:
+    """How the validation windows were held out, for meta.json and the reports."""
+    share = f"{protocol.validation_tail:.0%}"
+    tail = (f"the last {share} of {{}} training frames (at least one window), from its longest training file; "
+            f"windows every {stride} frame{'s' if stride > 1 else ''}")
+    if rule == "file":
+        return (f"one whole training file of each action with at least {VALIDATION_FILE_MIN_FILES} (the one "
+                f"nearest {share} of the action's training frames); of each other action " + tail.format("its"))
+    return tail.format("each action's")
+
+
+def _validation_tails(protocol: protocols.Protocol, loaded: list, window: int, rule: str = "tail") -> dict[Path, int]:
     """Frames held out, at its end, of one training file per action when the protocol has no
     validation files: `validation_tail` of the action's training frames (at least one window),
-    from its longest file, if that file keeps a training window. {path: frames}."""
+    from its longest file, if that file keeps a training window. With the "file" rule an action
+    with at least VALIDATION_FILE_MIN_FILES training files gives instead the whole file whose
+    length is nearest that share (of those with a window). {path: frames}."""
     if protocol.validation_tail <= 0:
         return {}
     by_action: dict[str, list[tuple[int, Path]]] = {}
@@ -1145,8 +1172,13 @@ def _validation_tails(protocol: protocols.Protocol, loaded: list, window: int) -
             by_action.setdefault(role.action, []).append((math.ceil(motion.num_frames / step), path))
     held = {}
     for files in by_action.values():
-        frames, path = max(files, key=lambda f: (f[0], str(f[1])))
         want = max(window, math.ceil(protocol.validation_tail * sum(f for f, _ in files)))
+        whole = [f for f in files if f[0] >= window]
+        if rule == "file" and len(files) >= VALIDATION_FILE_MIN_FILES and whole:
+            frames, path = min(whole, key=lambda f: (abs(f[0] - want), str(f[1])))
+            held[path] = frames
+            continue
+        frames, path = max(files, key=lambda f: (f[0], str(f[1])))
         if frames - want >= window:
             held[path] = want
     return held

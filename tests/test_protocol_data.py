@@ -267,6 +267,38 @@ def test_cmu_li_validation_is_the_tail_of_each_actions_longest_training_file(cmu
         assert cmu_li.clips[int(c)]["split"] == "train" and s + window <= cmu_li.clips[int(c)]["frames"]
 
 
+def test_cmu_li_file_validation_holds_out_a_whole_recording_per_action(cmu_li, cmu_rows, cmu_expmap_dir, tmp_path):
+    """prepare_protocol(validation="file"): each action with at least 3 training files gives the
+    whole one nearest a tenth of its training frames (never trained on, as a test file); an action
+    with fewer keeps its tail; the test windows are the tail rule's, and the meta says which rule."""
+    from motionpred.dataset import VALIDATION_FILE_MIN_FILES
+
+    window = SRC + TGT
+    data = PreparedData(prepare_protocol([cmu_expmap_dir], tmp_path / "prepared", "cmu-li", src_len=SRC,
+                                         tgt_len=TGT, progress=False, validation="file").out)
+    lengths: dict[str, dict[str, int]] = {}
+    for key, rows in cmu_rows.items():
+        if key.startswith("train/"):
+            lengths.setdefault(key.split("/")[1], {})[key] = math.ceil(len(rows) / CMU_STEP)
+    val = clips_of(data, split="validation")
+    assert sorted(c["action"] for _, c in val) == sorted(lengths)
+    wholes = 0
+    for _, clip in val:
+        files = lengths[clip["action"]]
+        want = max(window, math.ceil(0.1 * sum(files.values())))
+        if len(files) >= VALIDATION_FILE_MIN_FILES:
+            wholes += 1
+            nearest = min((abs(n - want), key) for key, n in files.items() if n >= window)[1]
+            assert clip["name"] == nearest and clip["first_frame"] == 0 and clip["frames"] == files[nearest], clip
+            assert not [c for _, c in clips_of(data, split="train") if c["name"] == nearest]
+        else:  # directing_traffic: 2 files here
+            assert clip["name"].endswith("#tail") and clip["frames"] == want, clip
+    assert wholes == sum(len(f) >= VALIDATION_FILE_MIN_FILES for f in lengths.values()) >= 5
+    assert data.protocol["windows"] == cmu_li.protocol["windows"]
+    assert data.protocol["validation"].startswith("one whole training file of each action with at least 3")
+    assert cmu_li.protocol["validation"].startswith("the last 10% of each action's training frames")
+
+
 def test_cmu_li_zero_velocity_3d_tables_equal_a_direct_computation(cmu_li, cmu_rows):
     data = thinned(cmu_li.root, {"all": 40})  # ltd8 in full (48 windows), every 40th of "all"
     report = evaluate_protocol(zero_velocity_predictor(data), data, baseline=True)
@@ -543,6 +575,18 @@ def test_prepare_cmu_li_without_test_files(tmp_path, capsys):
     out = tmp_path / "out"
     fails(capsys, ["prepare", str(src), "--protocol", "cmu-li", "--out", str(out), "-q"],
           str(src), "no usable test file of the cmu-li protocol", "test/basketball/basketball_1")
+    assert not out.exists()
+
+
+def test_prepare_validation_rule_is_checked(tmp_path, capsys, h36m_src):
+    src = write_layout(tmp_path / "src", frames=200)
+    out = tmp_path / "out"
+    fails(capsys, ["prepare", str(src), "--protocol", "cmu-li", "--validation", "last", "--out", str(out), "-q"],
+          "validation: expected one of tail, file, got 'last'")
+    fails(capsys, ["prepare", str(h36m_src), "--protocol", "h36m", "--validation", "file", "--out", str(out), "-q"],
+          "validation: the h36m protocol has validation files of its own")
+    fails(capsys, ["prepare", str(src), "--validation", "file", "--out", str(out), "-q"],
+          "--validation: only with --protocol")
     assert not out.exists()
 
 
