@@ -323,12 +323,12 @@ class GCN(MotionModel):
         # the output layers of the stages before the last (none by default: LTD's layout)
         self.stage_out = nn.ModuleList(GraphConv(nodes, cfg.hidden, self.coefficients)
                                        for _ in range(cfg.stages - 1))
-        # zero output weight and bias: the untrained model is the zero-velocity baseline (with all
-        # N + T coefficients the padded input's DCT round trip is exact), as for the mlp; LTD
-        # initialises them like the others
         # with reencode: the input layers of the stages after the first
         self.stage_in = nn.ModuleList(GraphLayer(nodes, self.coefficients, cfg.hidden, cfg.dropout)
                                       for _ in range(cfg.stages - 1)) if cfg.reencode else None
+        # zero output weight and bias: the untrained model is the zero-velocity baseline (with all
+        # N + T coefficients the padded input's DCT round trip is exact; with reencode, every
+        # stage's too), as for the mlp; LTD initialises them like the others
         for layer in (self.layer_out, *self.stage_out):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
