@@ -5,7 +5,8 @@
 
 Steps, each with the library's own commands (what a user would run):
 1. ``prepare --protocol cmu-li`` of ``$MOTIONPRED_DATA/cmu-expmap`` (50 observed -> 25 predicted
-   frames, every 2nd frame; validation = the end of each action's longest training file);
+   frames, every 2nd frame; validation = the end of each action's longest training file, or with
+   ``--validation file`` one whole training file per action: ``prepare --validation``);
 2. ``train`` each recipe below for at most ``--minutes`` on this machine, seed ``--seed``; the
    checkpoint is chosen on the validation windows, never on test windows;
 3. ``evaluate --protocol cmu-li`` of each run's validation-chosen checkpoint (``best.pt``) and of
@@ -21,7 +22,10 @@ The JSON holds numbers only (no recordings, windows or weights). Runs are kept i
 ``--keep docs/standard.json`` keeps an earlier report's rows of the recipes not run now (each
 naming the date, commit and CPU it was trained on);
 ``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
-docs/standard.md is that rendering).
+docs/standard.md is that rendering). Each row records its validation rule: a row of the file rule is
+named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
+into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier row of the same
+recipe and rule.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from motionpred import protocols
 from motionpred._io import atomic_write_text
 from motionpred.checkpoint import load_checkpoint
 from motionpred.config import Config
-from motionpred.dataset import PreparedData, is_prepared_folder, prepare_protocol
+from motionpred.dataset import VALIDATION_RULES, PreparedData, is_prepared_folder, prepare_protocol
 from motionpred.evaluate import evaluate_protocol
 from motionpred.machine import cpu_model
 from motionpred.predict import Predictor
@@ -227,25 +231,41 @@ def summary(result: dict) -> list[str]:
             "trains a bf16 recipe in float32, with fewer epochs in the same minutes.", ""]
 
 
+def validation_rule(model: dict) -> str:
+    """The rule that held out a row's validation windows (rows before it was recorded: the tail)."""
+    return model.get("validation_rule", "tail")
+
+
+def row_name(recipe: str, rule: str, checkpoint: str) -> str:
+    return (recipe + ("" if rule == "tail" else f" (validation: {rule})")
+            + ("" if checkpoint == "best" else " (last epoch)"))
+
+
 def _kept(result: dict, model: dict) -> bool:
     """A row trained and scored at another commit than the report's (`--keep`)."""
     return model.get("scored", {}).get("git", result["git"]) != result["git"]
 
 
-def keep_rows(result: dict, earlier: dict, recipes: list[str]) -> None:
-    """Add to `result` the rows of an earlier report whose recipe is not run now, each with the date,
-    commit and machine it was trained and scored on (a row already kept once keeps its own)."""
+def keep_rows(result: dict, earlier: dict, recipes: list[str], rule: str = "tail") -> None:
+    """Add to `result` the rows of an earlier report whose recipe is not run now under `rule`, each
+    with the date, commit and machine it was trained and scored on (a row already kept once keeps
+    its own) and its validation windows."""
     for key, model in earlier["models"].items():
-        if model["recipe_name"] in recipes:
+        if model["recipe_name"] in recipes and validation_rule(model) == rule:
             continue
         model = dict(model)
         model.setdefault("scored", {"date": earlier["date"], "git": earlier["git"], "machine": earlier["machine"]})
+        model.setdefault("validation", earlier["validation"])
         result["models"][key] = model
         result["minutes"].setdefault(model["recipe_name"], earlier["minutes"][model["recipe_name"]])
 
 
 def markdown(result: dict) -> str:
     proto = protocols.get(PROTOCOL)
+    texts = {m.get("validation", result["validation"]) for m in result["models"].values()} or {result["validation"]}
+    validations = (next(iter(texts)) if len(texts) == 1 else
+                   "each row's section names its validation windows; a row named `(validation: file)` holds out "
+                   "whole training files")
     lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
              f"Written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}`; "
              f"python {result['machine']['python']}, torch {result['machine']['torch']}, "
@@ -266,7 +286,7 @@ def markdown(result: dict) -> str:
              "PGBIG observes 10. A model that reads only the last 10 of its 50 observed frames is scored on PGBIG's "
              "windows exactly; one that reads all 50 on windows that start 40 frames later in each file (the "
              "predicted frames are PGBIG's from frame 50 on). Each model's section says which.",
-             f"- Checkpoints: chosen on validation windows held out of the training files ({result['validation']}; "
+             f"- Checkpoints: chosen on validation windows held out of the training files ({validations}; "
              "a position model's on the mean over the scored actions, an angle model's on the MAE at the last "
              "horizon, averaged over the scored actions in runs trained since 4b85da2; each model's section names "
              "the number), or the last one of the run (rows marked `(last epoch)`). "
@@ -294,6 +314,8 @@ def markdown(result: dict) -> str:
         main = rep["tables"][MAIN_TABLE]
         labels = rep["label_ms"]
         observed = main.get("observed_frames", rep["src_len"])  # reports before 2026-12-20: all observed frames
+        if len(texts) > 1:
+            lines += [f"Validation windows: {model.get('validation', result['validation'])}.", ""]
         lines += [f"Windows of `{MAIN_TABLE}`: {main['windows']}, those of {observed} observed -> {rep['tgt_len']} "
                   f"predicted frames" + (" (the model reads the last 10 observed frames: PGBIG's windows)"
                                          if observed == 10 else "") + ".", ""]
@@ -363,6 +385,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--reuse", action="store_true", help="score finished runs of the same recipe in --work")
+    parser.add_argument("--validation", default="tail", metavar="RULE",
+                        help="how prepare holds out validation windows: tail (default) or file (prepare --validation)")
     parser.add_argument("--checkpoints", default="best,last",
                         help="which checkpoints of each run to score: best (validation-chosen), last, or both")
     parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
@@ -398,6 +422,10 @@ def main() -> int:
     if not checkpoints or set(checkpoints) - {"best", "last"}:
         print(f"standard: --checkpoints: expected best, last or best,last, got {args.checkpoints!r}", file=sys.stderr)
         return 2
+    if args.validation not in VALIDATION_RULES:
+        print(f"standard: --validation: expected one of {', '.join(VALIDATION_RULES)}, got {args.validation!r}",
+              file=sys.stderr)
+        return 2
     unknown = [r for r in recipes if r not in RECIPES]
     if unknown:
         print(f"standard: --recipes: unknown {', '.join(unknown)}; known: {', '.join(RECIPES)}", file=sys.stderr)
@@ -411,33 +439,39 @@ def main() -> int:
         except (OSError, ValueError) as err:
             print(f"standard: --keep {args.keep}: {err}", file=sys.stderr)
             return 2
-    prepared = args.work / "prepared-cmu-li"
+    rule = args.validation
+    prepared = args.work / ("prepared-cmu-li" if rule == "tail" else f"prepared-cmu-li-validation-{rule}")
     if not is_prepared_folder(prepared) or (PreparedData(prepared).protocol or {}).get("name") != PROTOCOL:
-        progress(f"prepare --protocol {PROTOCOL} into {prepared}")
-        prepare_protocol([args.data], prepared, PROTOCOL, progress=False)
+        progress(f"prepare --protocol {PROTOCOL} --validation {rule} into {prepared}")
+        prepare_protocol([args.data], prepared, PROTOCOL, progress=False, validation=rule)
     data = PreparedData(prepared)
+    if data.protocol.get("validation_rule", "tail") != rule:
+        print(f"standard: {prepared}: prepared with --validation "
+              f"{data.protocol.get('validation_rule', 'tail')}, not {rule}", file=sys.stderr)
+        return 2
     result = {"protocol": PROTOCOL, "date": f"{datetime.date.today()}", "git": git_commit(), "machine": machine(),
               "seed": args.seed, "minutes": minutes, "src_len": data.src_len, "tgt_len": data.tgt_len,
               "missing": data.protocol["missing"], "validation": data.protocol["validation"], "models": {}}
     for name in recipes:
         cfg = recipe_config(name, prepared, minutes[name], args.seed, args.threads)
-        run = args.work / f"{name}-seed{args.seed}"
+        run = args.work / (f"{name}-seed{args.seed}" if rule == "tail" else f"{name}-validation-{rule}-seed{args.seed}")
         trained = train_recipe(name, cfg, run, args.reuse)
         for checkpoint in checkpoints:
             predictor = Predictor.from_checkpoint(run / f"{checkpoint}.pt")
             trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
-            key = name if checkpoint == "best" else f"{name} (last epoch)"
+            key = row_name(name, rule, checkpoint)
             progress(f"{key}: evaluate --protocol {PROTOCOL}")
             start = time.perf_counter()
             report = evaluate_protocol(predictor, data)
             report["evaluate_seconds"] = time.perf_counter() - start
             result["models"][key] = {"recipe_name": name, "recipe": RECIPES[name], "checkpoint": checkpoint,
+                                     "validation_rule": rule, "validation": data.protocol["validation"],
                                      "scored": {"date": result["date"], "git": result["git"],
                                                 "machine": result["machine"]},
                                      "train": trained, "report": report, "comparison": compare(report)}
             result["time_labels"] = report["time_labels"]
     if earlier is not None:
-        keep_rows(result, earlier, recipes)
+        keep_rows(result, earlier, recipes, rule)
     for path, text in ((args.json, json.dumps(result, indent=1) + "\n"), (args.out, markdown(result))):
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, text)

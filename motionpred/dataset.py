@@ -933,9 +933,13 @@ VALIDATION_TAIL_STRIDE = 1
 # How a protocol without validation files holds out validation windows (prepare_protocol's
 # `validation`): "tail", the end of each action's longest training file; "file", for an action
 # with at least VALIDATION_FILE_MIN_FILES training files, one whole file (a recording the model
-# never trains on, as each test file is), the others keeping the tail rule.
+# never trains on, as each test file is), the others keeping the tail rule. The file held out
+# gives at least VALIDATION_FILE_MIN_WINDOWS windows where one can (cmu-li's running files give
+# 2-21), because the validation mean weighs every scored action alike: an action whose file gives
+# 2 windows would otherwise move a fifth of the number on 2 nearly identical windows.
 VALIDATION_RULES = ("tail", "file")
 VALIDATION_FILE_MIN_FILES = 3
+VALIDATION_FILE_MIN_WINDOWS = 20
 
 
 def _position_statistics(clips: Iterable[np.ndarray]) -> dict:
@@ -1118,6 +1122,7 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
         "windows": rule_windows, "xyz_joints": list(fill.used), "position_units": "mm",
         "validation": _validation_text(protocol, validation_rule, val_stride) if protocol.validation_tail else
                       f"the protocol's validation files, windows every {val_stride} frames",
+        "validation_rule": validation_rule if protocol.validation_tail else None,
         "missing": _missing_actions(protocol, clip_meta), "ignored_files": ignored,
     }
     if protocol.file_format == "expmap":
@@ -1154,7 +1159,8 @@ def _validation_text(protocol: protocols.Protocol, rule: str, stride: int) -> st
             f"windows every {stride} frame{'s' if stride > 1 else ''}")
     if rule == "file":
         return (f"one whole training file of each action with at least {VALIDATION_FILE_MIN_FILES} (the one "
-                f"nearest {share} of the action's training frames); of each other action " + tail.format("its"))
+                f"nearest {share} of the action's training frames, of those giving at least "
+                f"{VALIDATION_FILE_MIN_WINDOWS} windows if any does); of each other action " + tail.format("its"))
     return tail.format("each action's")
 
 
@@ -1163,7 +1169,8 @@ def _validation_tails(protocol: protocols.Protocol, loaded: list, window: int, r
     validation files: `validation_tail` of the action's training frames (at least one window),
     from its longest file, if that file keeps a training window. With the "file" rule an action
     with at least VALIDATION_FILE_MIN_FILES training files gives instead the whole file whose
-    length is nearest that share (of those with a window). {path: frames}."""
+    length is nearest that share, of those giving VALIDATION_FILE_MIN_WINDOWS windows (of those
+    with a window if none does). {path: frames}."""
     if protocol.validation_tail <= 0:
         return {}
     by_action: dict[str, list[tuple[int, Path]]] = {}
@@ -1173,9 +1180,10 @@ def _validation_tails(protocol: protocols.Protocol, loaded: list, window: int, r
     held = {}
     for files in by_action.values():
         want = max(window, math.ceil(protocol.validation_tail * sum(f for f, _ in files)))
-        whole = [f for f in files if f[0] >= window]
+        enough = window + VALIDATION_FILE_MIN_WINDOWS - 1  # frames of a file with that many window starts
+        whole = [f for f in files if f[0] >= enough] or [f for f in files if f[0] >= window]
         if rule == "file" and len(files) >= VALIDATION_FILE_MIN_FILES and whole:
-            frames, path = min(whole, key=lambda f: (abs(f[0] - want), str(f[1])))
+            frames, path = min(whole, key=lambda f: (abs(f[0] - max(want, enough)), str(f[1])))
             held[path] = frames
             continue
         frames, path = max(files, key=lambda f: (f[0], str(f[1])))

@@ -269,9 +269,10 @@ def test_cmu_li_validation_is_the_tail_of_each_actions_longest_training_file(cmu
 
 def test_cmu_li_file_validation_holds_out_a_whole_recording_per_action(cmu_li, cmu_rows, cmu_expmap_dir, tmp_path):
     """prepare_protocol(validation="file"): each action with at least 3 training files gives the
-    whole one nearest a tenth of its training frames (never trained on, as a test file); an action
-    with fewer keeps its tail; the test windows are the tail rule's, and the meta says which rule."""
-    from motionpred.dataset import VALIDATION_FILE_MIN_FILES
+    whole one nearest a tenth of its training frames among those giving 20 windows (never trained
+    on, as a test file); an action with fewer keeps its tail; the test windows are the tail rule's,
+    and the meta says which rule."""
+    from motionpred.dataset import VALIDATION_FILE_MIN_FILES, VALIDATION_FILE_MIN_WINDOWS
 
     window = SRC + TGT
     data = PreparedData(prepare_protocol([cmu_expmap_dir], tmp_path / "prepared", "cmu-li", src_len=SRC,
@@ -288,8 +289,11 @@ def test_cmu_li_file_validation_holds_out_a_whole_recording_per_action(cmu_li, c
         want = max(window, math.ceil(0.1 * sum(files.values())))
         if len(files) >= VALIDATION_FILE_MIN_FILES:
             wholes += 1
-            nearest = min((abs(n - want), key) for key, n in files.items() if n >= window)[1]
+            enough = window + VALIDATION_FILE_MIN_WINDOWS - 1
+            nearest = min((abs(n - max(want, enough)), key) for key, n in files.items() if n >= enough)[1]
             assert clip["name"] == nearest and clip["first_frame"] == 0 and clip["frames"] == files[nearest], clip
+            starts = [s for c, s in data.windows("validation") if data.clips[int(c)]["name"] == nearest]
+            assert len(starts) == clip["frames"] - window + 1 >= VALIDATION_FILE_MIN_WINDOWS
             assert not [c for _, c in clips_of(data, split="train") if c["name"] == nearest]
         else:  # directing_traffic: 2 files here
             assert clip["name"].endswith("#tail") and clip["frames"] == want, clip
