@@ -79,3 +79,43 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
     assert earlier["models"]["mlp-xyz"].get("scored", {"git": earlier["git"]})["git"] == \
         now["models"]["mlp-xyz"]["scored"]["git"]
     assert later["models"][run]["scored"]["git"] == "f" * 40
+
+
+def test_rows_of_another_validation_rule_stand_beside_the_same_recipe(tmp_path):
+    """A row trained on `--validation file` data is named by its rule, keeps the tail rows of its
+    recipe beside it (`--keep` replaces only the same recipe and rule), and each section names its
+    validation windows once two rules are in one report."""
+    earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    first = next(iter(earlier["models"].values()))
+    run = first["recipe_name"]
+    file_text = "one whole training file of each action (a test's stand-in)"
+    now = json.loads(json.dumps(earlier))
+    now.update(git="f" * 40, date="2027-01-01", minutes={run: 60.0}, validation=file_text)
+    now["models"] = {standard.row_name(run, "file", "best"): dict(
+        first, validation_rule="file", validation=file_text,
+        scored={"date": now["date"], "git": now["git"], "machine": now["machine"]})}
+    standard.keep_rows(now, earlier, [run], "file")
+    assert list(now["models"]) == [f"{run} (validation: file)", *earlier["models"]]
+    assert all(m["validation"] == earlier["validation"] for k, m in now["models"].items() if k in earlier["models"])
+    text = standard.markdown(now)
+    assert "each row's section names its validation windows" in text
+    sections = {s.splitlines()[0]: s for s in text.split("\n## ")[1:]}
+    assert f"Validation windows: {file_text}." in sections[f"{run} (validation: file)"]
+    assert f"Validation windows: {earlier['validation']}." in sections[run]
+    # the same recipe run again on the tail rule replaces its tail rows, not the file row
+    later = json.loads(json.dumps(now))
+    later.update(git="e" * 40, validation=earlier["validation"],
+                 models={run: dict(first, scored={"date": "2027-01-02", "git": "e" * 40, "machine": now["machine"]})})
+    standard.keep_rows(later, now, [run], "tail")
+    assert [k for k, m in later["models"].items() if m["recipe_name"] == run] == [run, f"{run} (validation: file)"]
+    assert later["models"][run]["scored"]["git"] == "e" * 40
+    # a report of one rule says it once, as before
+    assert "each row's section names" not in standard.markdown(earlier)
+
+
+def test_a_bad_validation_rule_is_one_line_and_exit_2(tmp_path):
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standard.py"), "--data", str(tmp_path),
+                           "--work", str(tmp_path / "work"), "--validation", "middle"], capture_output=True, text=True)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "--validation" in done.stderr and "'middle'" in done.stderr
+    assert not (tmp_path / "work").exists()
