@@ -43,16 +43,21 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
     """`--keep`: the rows of recipes not run now come from the earlier report, each naming where it was
     trained; the rows run now do not."""
     earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
-    run = next(iter(earlier["models"].values()))["recipe_name"]  # the report's first recipe, run "now"
+    first_key, first = next(iter(earlier["models"].items()))
+    run, rule = first["recipe_name"], standard.validation_rule(first)  # the report's first recipe, run "now"
+
+    def ran(model: dict) -> bool:
+        return model["recipe_name"] == run and standard.validation_rule(model) == rule
+
     now = json.loads(json.dumps(earlier))
     now.update(git="f" * 40, date="2027-01-01", minutes={run: 60.0})
     now["models"] = {k: dict(m, scored={"date": now["date"], "git": now["git"], "machine": now["machine"]})
-                     for k, m in earlier["models"].items() if m["recipe_name"] == run}
-    standard.keep_rows(now, earlier, [run])
+                     for k, m in earlier["models"].items() if ran(m)}
+    standard.keep_rows(now, earlier, [run], rule)
     assert list(now["models"]) == list(earlier["models"])  # the run's rows first, then the kept ones in order
     assert now["minutes"] == {run: 60.0, **{k: v for k, v in earlier["minutes"].items() if k != run}}
     for key, model in now["models"].items():
-        assert standard._kept(now, model) == (model["recipe_name"] != run), key
+        assert standard._kept(now, model) == (not ran(model)), key
     text = standard.markdown(now)
     for section in text.split("\n## ")[1:]:
         title = section.splitlines()[0]
@@ -60,7 +65,7 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
             continue
         scored = now["models"][title]["scored"]
         kept = f"Kept from an earlier report: trained and scored on {scored['date']} at commit `{scored['git']}`"
-        assert (kept in section) == (now["models"][title]["recipe_name"] != run), title
+        assert (kept in section) == (not ran(now["models"][title])), title
     # the summary names each row's own day and CPU, the run's and the kept ones'
     rows = {line.split(" | ")[0][2:]: line for line in text.split("## Summary")[1].split("\n## ")[0].splitlines()
             if line.startswith("| ") and " | " in line}
@@ -78,7 +83,7 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
     assert later["models"]["mlp-xyz"]["scored"] == now["models"]["mlp-xyz"]["scored"]
     assert earlier["models"]["mlp-xyz"].get("scored", {"git": earlier["git"]})["git"] == \
         now["models"]["mlp-xyz"]["scored"]["git"]
-    assert later["models"][run]["scored"]["git"] == "f" * 40
+    assert later["models"][first_key]["scored"]["git"] == "f" * 40
 
 
 def test_rows_of_another_validation_rule_stand_beside_the_same_recipe(tmp_path):
@@ -86,8 +91,10 @@ def test_rows_of_another_validation_rule_stand_beside_the_same_recipe(tmp_path):
     recipe beside it (`--keep` replaces only the same recipe and rule), and each section names its
     validation windows once two rules are in one report."""
     earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
-    first = next(iter(earlier["models"].values()))
+    first = next(m for m in earlier["models"].values() if standard.validation_rule(m) == "tail"
+                 and m["checkpoint"] == "best" and m["recipe_name"] in earlier["models"])
     run = first["recipe_name"]
+    assert not [m for m in earlier["models"].values() if m["recipe_name"] == run and standard.validation_rule(m) != "tail"]
     file_text = "one whole training file of each action (a test's stand-in)"
     now = json.loads(json.dumps(earlier))
     now.update(git="f" * 40, date="2027-01-01", minutes={run: 60.0}, validation=file_text)
@@ -96,21 +103,25 @@ def test_rows_of_another_validation_rule_stand_beside_the_same_recipe(tmp_path):
         scored={"date": now["date"], "git": now["git"], "machine": now["machine"]})}
     standard.keep_rows(now, earlier, [run], "file")
     assert list(now["models"]) == [f"{run} (validation: file)", *earlier["models"]]
-    assert all(m["validation"] == earlier["validation"] for k, m in now["models"].items() if k in earlier["models"])
+    assert all(m["validation"] == earlier["models"][k].get("validation", earlier["validation"])
+               for k, m in now["models"].items() if k in earlier["models"])
     text = standard.markdown(now)
     assert "each row's section names its validation windows" in text
     sections = {s.splitlines()[0]: s for s in text.split("\n## ")[1:]}
     assert f"Validation windows: {file_text}." in sections[f"{run} (validation: file)"]
-    assert f"Validation windows: {earlier['validation']}." in sections[run]
+    tail_text = earlier["models"][run].get("validation", earlier["validation"])
+    assert f"Validation windows: {tail_text}." in sections[run]
     # the same recipe run again on the tail rule replaces its tail rows, not the file row
     later = json.loads(json.dumps(now))
-    later.update(git="e" * 40, validation=earlier["validation"],
+    later.update(git="e" * 40, validation=tail_text,
                  models={run: dict(first, scored={"date": "2027-01-02", "git": "e" * 40, "machine": now["machine"]})})
     standard.keep_rows(later, now, [run], "tail")
     assert [k for k, m in later["models"].items() if m["recipe_name"] == run] == [run, f"{run} (validation: file)"]
     assert later["models"][run]["scored"]["git"] == "e" * 40
     # a report of one rule says it once, as before
-    assert "each row's section names" not in standard.markdown(earlier)
+    one = dict(earlier, models={k: m for k, m in earlier["models"].items() if standard.validation_rule(m) == "tail"})
+    assert "each row's section names" not in standard.markdown(one)
+    assert f"held out of the training files ({tail_text};" in standard.markdown(one)
 
 
 def test_a_bad_validation_rule_is_one_line_and_exit_2(tmp_path):
