@@ -413,7 +413,7 @@ class _Busy(MotionpredError):
 
 
 class _Abandoned(Exception):
-    """This worker's trial was failed by another worker while this one ran it."""
+    """This worker's trial was failed or told by another worker while this one ran it."""
 
 
 class _WaitableLock(FolderLock):
@@ -590,8 +590,8 @@ class SharedCells:
                                    where)
             taken["finished"] = True
             if self.study.get_trials(deepcopy=False)[trial.number].state != T.RUNNING:
-                # failed by another worker meanwhile: Optuna refuses a value now (see _failed_under_us)
-                raise _Abandoned(f"trial {trial.number} was taken as abandoned")
+                # failed or told by another worker meanwhile: Optuna refuses a value now (see _failed_under_us)
+                raise _Abandoned(f"trial {trial.number} was told by another worker")
             objective_value = value(record)
             if objective_value is None:
                 raise optuna.TrialPruned(record.get("failed") or "no value to minimise")
@@ -627,17 +627,24 @@ class SharedCells:
             log.info("%s: interrupted, queued again for another worker", attrs["cell"])
 
     def _failed_under_us(self, taken: dict) -> bool:
-        """Whether this worker's trial was failed by another worker while it ran (its heartbeat late
-        by a whole grace period): Optuna then refuses the value, and the retried trial that another
-        worker took reuses the cell's result.json once this worker releases the cell."""
+        """Whether this worker's trial was told by another worker while it ran, so that Optuna refuses
+        the value: failed (this worker's heartbeat late by a whole grace period; the retried trial
+        that another worker took reuses the cell's result.json once this worker releases the cell),
+        or completed (two workers popped the same waiting trial, which a storage without row locks
+        such as SQLite allows; the cell's lock ran it once, and the later worker reused its result)."""
         if not taken.get("finished"):
             return False
+        T = self._optuna.trial.TrialState
         trial = self.study.get_trials(deepcopy=False)[taken["trial"]]
-        if trial.state != self._optuna.trial.TrialState.FAIL:
-            return False
-        log.warning("%s: its trial %d was taken as abandoned while this worker ran it (heartbeat late); "
-                    "its retry reuses the result", taken["attrs"].get("cell"), trial.number)
-        return True
+        if trial.state == T.FAIL:
+            log.warning("%s: its trial %d was taken as abandoned while this worker ran it (heartbeat late); "
+                        "its retry reuses the result", taken["attrs"].get("cell"), trial.number)
+            return True
+        if trial.state == T.COMPLETE:
+            log.warning("%s: its trial %d was also taken and told by another worker; the cell ran once",
+                        taken["attrs"].get("cell"), trial.number)
+            return True
+        return False
 
 
 def new_owner_id() -> str:

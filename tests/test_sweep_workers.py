@@ -240,6 +240,31 @@ def test_a_worker_whose_trial_was_taken_as_abandoned_keeps_going(tiny_prepared, 
 
 
 @needs_optuna
+def test_a_worker_whose_trial_another_worker_also_took_and_told_keeps_going(tiny_prepared, tmp_path, monkeypatch,
+                                                                            caplog):
+    """Two workers can pop the same waiting trial (SQLite has no row locks): the cell's lock runs it
+    once, the second worker reuses its result, and finds the trial told COMPLETE by the first. It
+    warns and goes on instead of failing on Optuna's refusal to tell the trial again."""
+    out, db = tmp_path / "sweep", tmp_path / "grid.db"
+    scores = sweep._scores
+
+    def told_meanwhile(predictor, data, batch_size):  # what the other worker's tell does
+        study = optuna.load_study(study_name=sweep.STUDY_PREFIX + str(out.resolve()), storage=f"sqlite:///{db}")
+        for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):
+            study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.COMPLETE, values=[1.0])
+        monkeypatch.setattr(sweep, "_scores", scores)
+        return scores(predictor, data, batch_size)
+
+    monkeypatch.setattr(sweep, "_scores", told_meanwhile)
+    args = sweep_args(tiny_prepared, out, db, blocks="1")
+    args[args.index("optim.lr=0.001,0.003")] = "optim.lr=0.001"
+    assert cli.main(args) == 0
+    assert "also taken and told by another worker" in caplog.text
+    assert [t.state.name for t in trials(db, out)] == ["COMPLETE"]
+    assert epochs_trained(out / "num_blocks-1_optim.lr-0.001") == list(range(1, EPOCHS + 1))
+
+
+@needs_optuna
 def test_a_combination_left_unfinished_is_said_and_queued_again_by_the_next_worker(tiny_prepared, tmp_path,
                                                                                   monkeypatch, capsys):
     out, db = tmp_path / "sweep", tmp_path / "grid.db"
