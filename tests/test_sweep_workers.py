@@ -211,28 +211,38 @@ def test_an_interrupted_worker_queues_its_cell_again(tiny_prepared, single, tmp_
     assert summaries(out) == summaries(single)
 
 
+def sweep_one_cell_telling_its_trial_meanwhile(tiny_prepared, out: Path, db: Path, monkeypatch, tell) -> None:
+    """Sweep one cell (num_blocks 1, lr 0.001) in this process; while it trains, on its first
+    scoring, tell(study, trial) plays another worker acting on each running trial."""
+    scores = sweep._scores
+
+    def meanwhile(predictor, data, batch_size):
+        study = optuna.load_study(study_name=sweep.STUDY_PREFIX + str(out.resolve()), storage=f"sqlite:///{db}")
+        for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):
+            tell(study, trial)
+        monkeypatch.setattr(sweep, "_scores", scores)
+        return scores(predictor, data, batch_size)
+
+    monkeypatch.setattr(sweep, "_scores", meanwhile)
+    args = sweep_args(tiny_prepared, out, db, blocks="1")
+    args[args.index("optim.lr=0.001,0.003")] = "optim.lr=0.001"
+    assert cli.main(args) == 0
+
+
 @needs_optuna
 def test_a_worker_whose_trial_was_taken_as_abandoned_keeps_going(tiny_prepared, tmp_path, monkeypatch, capsys):
     """A heartbeat late by a whole grace period (a machine under load): another worker fails the
     trial and queues a retry while this one still trains it. This worker finishes the cell, Optuna
     refuses its value, and the retry reuses the cell's result instead of training it again."""
     out, db = tmp_path / "sweep", tmp_path / "grid.db"
-    scores = sweep._scores
 
-    def late_heartbeat(predictor, data, batch_size):  # what another worker's fail_stale_trials does
-        study = optuna.load_study(study_name=sweep.STUDY_PREFIX + str(out.resolve()), storage=f"sqlite:///{db}")
-        for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):
-            study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.FAIL)
-            with pytest.warns(optuna.exceptions.ExperimentalWarning):
-                retry = optuna.storages.RetryHeartbeatStaleTrialCallback()
-            retry(study, study._storage.get_trial(trial._trial_id))
-        monkeypatch.setattr(sweep, "_scores", scores)
-        return scores(predictor, data, batch_size)
+    def late_heartbeat(study, trial):  # what another worker's fail_stale_trials does
+        study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.FAIL)
+        with pytest.warns(optuna.exceptions.ExperimentalWarning):
+            retry = optuna.storages.RetryHeartbeatStaleTrialCallback()
+        retry(study, study._storage.get_trial(trial._trial_id))
 
-    monkeypatch.setattr(sweep, "_scores", late_heartbeat)
-    args = sweep_args(tiny_prepared, out, db, blocks="1")
-    args[args.index("optim.lr=0.001,0.003")] = "optim.lr=0.001"
-    assert cli.main(args) == 0
+    sweep_one_cell_telling_its_trial_meanwhile(tiny_prepared, out, db, monkeypatch, late_heartbeat)
     assert "this worker trained 1," in capsys.readouterr().out
     found = trials(db, out)
     assert [t.state.name for t in found] == ["FAIL", "COMPLETE"] and found[1].system_attrs["failed_trial"] == 0
@@ -246,19 +256,11 @@ def test_a_worker_whose_trial_another_worker_also_took_and_told_keeps_going(tiny
     once, the second worker reuses its result, and finds the trial told COMPLETE by the first. It
     warns and goes on instead of failing on Optuna's refusal to tell the trial again."""
     out, db = tmp_path / "sweep", tmp_path / "grid.db"
-    scores = sweep._scores
 
-    def told_meanwhile(predictor, data, batch_size):  # what the other worker's tell does
-        study = optuna.load_study(study_name=sweep.STUDY_PREFIX + str(out.resolve()), storage=f"sqlite:///{db}")
-        for trial in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)):
-            study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.COMPLETE, values=[1.0])
-        monkeypatch.setattr(sweep, "_scores", scores)
-        return scores(predictor, data, batch_size)
+    def told(study, trial):  # what the other worker's tell does
+        study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.COMPLETE, values=[1.0])
 
-    monkeypatch.setattr(sweep, "_scores", told_meanwhile)
-    args = sweep_args(tiny_prepared, out, db, blocks="1")
-    args[args.index("optim.lr=0.001,0.003")] = "optim.lr=0.001"
-    assert cli.main(args) == 0
+    sweep_one_cell_telling_its_trial_meanwhile(tiny_prepared, out, db, monkeypatch, told)
     assert "also taken and told by another worker" in caplog.text
     assert [t.state.name for t in trials(db, out)] == ["COMPLETE"]
     assert epochs_trained(out / "num_blocks-1_optim.lr-0.001") == list(range(1, EPOCHS + 1))
