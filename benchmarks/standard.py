@@ -25,7 +25,10 @@ naming the date, commit and CPU it was trained on);
 docs/standard.md is that rendering). Each row records its validation rule: a row of the file rule is
 named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
 into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier row of the same
-recipe and rule.
+recipe and rule. ``--mirror-average`` also scores each checkpoint of a position recipe with its
+predictions averaged over each window and its mirror image (``evaluate --mirror-average``), in
+rows named ``(mirror-averaged)``; every position row records the validation error of the
+predictor it scores, so that the averaging, too, is chosen on validation windows.
 """
 
 from __future__ import annotations
@@ -43,12 +46,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from motionpred import protocols
+from motionpred import protocols, representations
 from motionpred._io import atomic_write_text
 from motionpred.checkpoint import load_checkpoint
 from motionpred.config import Config
-from motionpred.dataset import VALIDATION_RULES, PreparedData, is_prepared_folder, prepare_protocol
-from motionpred.evaluate import evaluate_protocol
+from motionpred.dataset import VALIDATION_RULES, PreparedData, WindowDataset, is_prepared_folder, prepare_protocol
+from motionpred.evaluate import evaluate_protocol, validation_mpjpe
 from motionpred.machine import cpu_model
 from motionpred.predict import Predictor
 from motionpred.train import train
@@ -116,6 +119,18 @@ def recipe_config(name: str, data: Path, minutes: float, seed: int, threads: int
     recipe["data"]["path"] = str(data)
     recipe["train"].update({"max_minutes": minutes, "seed": seed, "threads": threads, "device": "cpu"})
     return Config.from_dict(recipe)
+
+
+def _positions(recipe: str) -> bool:
+    return RECIPES[recipe].get("data", {}).get("representation") == representations.POSITIONS
+
+
+def validation_error(predictor: Predictor, data: PreparedData) -> float | None:
+    """A position predictor's validation error as training computes it (mm, mean over the scored
+    actions); None for an angle model (chosen on its MAE, recorded in the run's history)."""
+    if predictor.representation != representations.POSITIONS:
+        return None
+    return validation_mpjpe(predictor, WindowDataset(data, "validation", source="positions"), data)["scored_mean"]
 
 
 def finished_run(run: Path, cfg: Config) -> bool:
@@ -236,9 +251,9 @@ def validation_rule(model: dict) -> str:
     return model.get("validation_rule", "tail")
 
 
-def row_name(recipe: str, rule: str, checkpoint: str) -> str:
+def row_name(recipe: str, rule: str, checkpoint: str, mirror_averaged: bool = False) -> str:
     return (recipe + ("" if rule == "tail" else f" (validation: {rule})")
-            + ("" if checkpoint == "best" else " (last epoch)"))
+            + ("" if checkpoint == "best" else " (last epoch)") + (" (mirror-averaged)" if mirror_averaged else ""))
 
 
 def _kept(result: dict, model: dict) -> bool:
@@ -311,6 +326,13 @@ def markdown(result: dict) -> str:
                   + (f" Kept from an earlier report: trained and scored on {model['scored']['date']} at commit "
                      f"`{model['scored']['git']}`, {model['scored']['machine'].get('cpu', '?')}."
                      if _kept(result, model) else ""), ""]
+        if model.get("mirror_averaged"):
+            lines += ["Mirror-averaged (`evaluate --mirror-average`): each window is predicted as it is and mirrored "
+                      "left-right, and the mean of the first prediction and the mirror image of the second is scored.",
+                      ""]
+        if model.get("validation_error") is not None:
+            lines += [f"Validation error of the predictor scored here: {model['validation_error']:.2f} mm (the mean "
+                      "over the scored actions, as training computes it to choose the checkpoint).", ""]
         main = rep["tables"][MAIN_TABLE]
         labels = rep["label_ms"]
         observed = main.get("observed_frames", rep["src_len"])  # reports before 2026-12-20: all observed frames
@@ -389,6 +411,8 @@ def main() -> int:
                         help="how prepare holds out validation windows: tail (default) or file (prepare --validation)")
     parser.add_argument("--checkpoints", default="best,last",
                         help="which checkpoints of each run to score: best (validation-chosen), last, or both")
+    parser.add_argument("--mirror-average", action="store_true",
+                        help="also score each checkpoint of a position recipe mirror-averaged")
     parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
     parser.add_argument("--json", type=Path, default=Path("docs/standard.json"))
     parser.add_argument("--keep", type=Path, metavar="JSON",
@@ -430,6 +454,11 @@ def main() -> int:
     if unknown:
         print(f"standard: --recipes: unknown {', '.join(unknown)}; known: {', '.join(RECIPES)}", file=sys.stderr)
         return 2
+    rotation = [r for r in recipes if not _positions(r)]
+    if args.mirror_average and rotation:
+        print(f"standard: --mirror-average: {', '.join(rotation)} predict rotations; mirror averaging needs "
+              "position (xyz) recipes", file=sys.stderr)
+        return 2
     earlier = None
     if args.keep:
         try:
@@ -457,19 +486,21 @@ def main() -> int:
         run = args.work / (f"{name}-seed{args.seed}" if rule == "tail" else f"{name}-validation-{rule}-seed{args.seed}")
         trained = train_recipe(name, cfg, run, args.reuse)
         for checkpoint in checkpoints:
-            predictor = Predictor.from_checkpoint(run / f"{checkpoint}.pt")
-            trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
-            key = row_name(name, rule, checkpoint)
-            progress(f"{key}: evaluate --protocol {PROTOCOL}")
-            start = time.perf_counter()
-            report = evaluate_protocol(predictor, data)
-            report["evaluate_seconds"] = time.perf_counter() - start
-            result["models"][key] = {"recipe_name": name, "recipe": RECIPES[name], "checkpoint": checkpoint,
-                                     "validation_rule": rule, "validation": data.protocol["validation"],
-                                     "scored": {"date": result["date"], "git": result["git"],
-                                                "machine": result["machine"]},
-                                     "train": trained, "report": report, "comparison": compare(report)}
-            result["time_labels"] = report["time_labels"]
+            for averaged in (False, True) if args.mirror_average else (False,):
+                predictor = Predictor.from_checkpoint(run / f"{checkpoint}.pt", mirror_average=averaged)
+                trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
+                key = row_name(name, rule, checkpoint, averaged)
+                progress(f"{key}: evaluate --protocol {PROTOCOL}")
+                start = time.perf_counter()
+                report = evaluate_protocol(predictor, data)
+                report["evaluate_seconds"] = time.perf_counter() - start
+                result["models"][key] = {"recipe_name": name, "recipe": RECIPES[name], "checkpoint": checkpoint,
+                                         "validation_rule": rule, "validation": data.protocol["validation"],
+                                         "mirror_averaged": averaged, "validation_error": validation_error(predictor, data),
+                                         "scored": {"date": result["date"], "git": result["git"],
+                                                    "machine": result["machine"]},
+                                         "train": trained, "report": report, "comparison": compare(report)}
+                result["time_labels"] = report["time_labels"]
     if earlier is not None:
         keep_rows(result, earlier, recipes, rule)
     for path, text in ((args.json, json.dumps(result, indent=1) + "\n"), (args.out, markdown(result))):

@@ -13,7 +13,9 @@ generator (so a seeded run is reproduced, resumed runs included):
 
 Left and right twins are found by name (``lfemur``/``rfemur``, ``LeftArm``/``RightArm``,
 ``L_Hip``/``R_Hip``, ``left_knee``/``right_knee``); the lateral axis is the axis along which the
-twins' mean positions differ most.
+twins' mean positions differ most. The same `Mirror` serves prediction: a position model can
+average its prediction of a window with the mirror image of its prediction of the mirrored
+window (`Predictor.mirror_averaged`).
 """
 
 from __future__ import annotations
@@ -76,6 +78,23 @@ def lateral_axis(mean_positions: np.ndarray, perm: np.ndarray) -> int:
     return int(np.argmax(diff))
 
 
+class Mirror:
+    """Left-right reflection of joint positions: twins swapped, the lateral coordinate negated.
+
+    Its own inverse. `names` are the J joints' names, `mean_positions` (J, 3) their mean
+    positions (from which the lateral axis is found)."""
+
+    def __init__(self, names: list[str], mean_positions: np.ndarray):
+        self.perm = torch.from_numpy(mirror_permutation(list(names)))  # (J,)
+        self.axis = lateral_axis(np.asarray(mean_positions, dtype=float).reshape(-1, 3), self.perm.numpy())
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., J, 3) positions -> (..., J, 3) their mirror image (a new tensor)."""
+        mirrored = x[..., self.perm.to(x.device), :]  # twins swapped
+        mirrored[..., self.axis] = -mirrored[..., self.axis]
+        return mirrored
+
+
 class Augmenter:
     """Applies the named augmentations to batches of windows (B, S, J, 3), (B, T, J, 3)."""
 
@@ -93,8 +112,7 @@ class Augmenter:
             if not positions:
                 raise MotionpredError("data.augment: mirror needs the xyz representation (positions); "
                                       "rotations do not mirror on every skeleton")
-            self.perm = torch.from_numpy(mirror_permutation(list(names)))
-            self.axis = lateral_axis(np.asarray(mean_positions, dtype=float).reshape(-1, 3), self.perm.numpy())
+            self.mirror_of = Mirror(names, mean_positions)
 
     def __bool__(self) -> bool:
         return self.reverse or self.mirror
@@ -112,7 +130,5 @@ class Augmenter:
             window[pick, first:] = window[pick, first:].flip(1)
         if self.mirror:
             pick = torch.from_numpy(rng.random(batch) < 0.5).to(window.device)
-            mirrored = window[pick][:, :, self.perm.to(window.device)]  # (b, S + T, J, 3): twins swapped
-            mirrored[..., self.axis] = -mirrored[..., self.axis]
-            window[pick] = mirrored
+            window[pick] = self.mirror_of(window[pick])  # (b, S + T, J, 3)
         return window[:, :src_len], window[:, src_len:]

@@ -295,7 +295,7 @@ def print_report(reports: list[dict]) -> None:
         print(format_table(rows, ["action", "windows"] + [r["model"] for r in reports]))
 
 
-def _load_predictor(run: str | None, model: str | None, data, device: str):
+def _load_predictor(run: str | None, model: str | None, data, device: str, mirror_average: bool = False):
     from motionpred.config import check_device
     from motionpred.evaluate import zero_velocity_predictor
     from motionpred.predict import Predictor
@@ -303,7 +303,7 @@ def _load_predictor(run: str | None, model: str | None, data, device: str):
 
     check_device(device, "--device")
     if run:
-        return Predictor.from_checkpoint(run, device=choose_device(device))
+        return Predictor.from_checkpoint(run, device=choose_device(device), mirror_average=mirror_average)
     if model == "zero_velocity":
         return zero_velocity_predictor(data)
     raise MotionpredError("a RUN folder or --model zero_velocity is needed (other models must be trained)")
@@ -326,6 +326,9 @@ def _evaluate_split(args: argparse.Namespace, data, protocol: str | None = None)
     from motionpred.evaluate import evaluate, parse_horizons, parse_joints
 
     args.split = args.split or "test"
+    if args.mirror_average:
+        raise MotionpredError("--mirror-average: it averages a position (xyz) model's predictions, which only the "
+                              "tables of `evaluate --protocol` on a folder of `prepare --protocol` score")
     if data.protocol:
         logging.getLogger("motionpred").info("%s is a %s folder: `evaluate --protocol %s` reports the benchmark's tables", data.root,
                  data.protocol["name"], data.protocol["name"])
@@ -372,11 +375,13 @@ def _evaluate_protocol(args: argparse.Namespace, data) -> int:
                               "and joints; drop them with --protocol")
     if not args.runs and args.model != "zero_velocity":
         raise MotionpredError("evaluate --protocol needs RUN folders (or --model zero_velocity)")
+    if args.mirror_average and not args.runs:
+        raise MotionpredError("--mirror-average: averages a trained position model's predictions; give RUN folders")
     reports = []
     for run in args.runs or [None]:
-        predictor = _load_predictor(run, args.model, data, args.device)
+        predictor = _load_predictor(run, args.model, data, args.device, args.mirror_average)
         if run:
-            predictor.name = Path(run).name
+            predictor.name = Path(run).name + (" (mirror-averaged)" if args.mirror_average else "")
         reports.append(evaluate_protocol(predictor, data, progress=not args.quiet, baseline=run is not None))
     print_protocol_report(reports)
     if args.json:
@@ -742,6 +747,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: fairmotion's 15 on SMPL data, all otherwise)")
     p.add_argument("--horizons", help="frames, comma-separated (default: the quarters of the prediction)")
     p.add_argument("--baseline", action="store_true", help="add zero_velocity to the table")
+    p.add_argument("--mirror-average", action="store_true",
+                   help="with --protocol, a position model: predict each window as it is and mirrored left-right, "
+                   "score the mean of the two (the second mirrored back)")
     p.add_argument("--device", default="auto")
     p.add_argument("--json", help="write the report as JSON")
     _add_overwrite(p, "--json")

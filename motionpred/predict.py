@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import logging
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import numpy as np
 import torch
 
 from motionpred import formats, machine, models, representations
+from motionpred.augment import Mirror
 from motionpred.checkpoint import load_checkpoint
 from motionpred.errors import MotionpredError
 from motionpred.motion import Motion
@@ -34,6 +36,8 @@ class Predictor:
     fps: float
     skeleton: Skeleton
     name: str = ""
+    # set by `mirror_averaged`: the prediction is the mean of the window's and the mirrored window's
+    mirror: Mirror | None = None
 
     def to(self, device: torch.device | str) -> "Predictor":
         self.model.to(device)
@@ -69,10 +73,15 @@ class Predictor:
         """(B, S, J, 3) radians -> (B, T, D) de-normalised predicted features (float32); with
         full, the whole trajectories (B, N + T, D) of every stage, the model's last: the observed
         frames it reads, reconstructed, then the prediction (a model with `reconstructs_observed`)."""
-        x = self.encode(src_aa)
         kwargs = {}
         if getattr(self.core, "teacher_forcing", False) and tgt_aa is not None and teacher_forcing_ratio > 0:
             kwargs = {"tgt": self.encode(tgt_aa), "teacher_forcing_ratio": teacher_forcing_ratio}
+        if self.mirror is not None:
+            if full or kwargs:
+                raise MotionpredError("a mirror-averaged predictor predicts; it does not train")
+            batch = src_aa.shape[0]
+            src_aa = torch.cat([src_aa, self.mirror(src_aa)])  # (2B, S, J, 3): the window, then its mirror image
+        x = self.encode(src_aa)
         weights = next(self.model.parameters(), None)
         if weights is not None and weights.dtype != x.dtype:  # a model cast by `inference_copy`
             x = x.to(weights.dtype)
@@ -80,7 +89,29 @@ class Predictor:
             if full:
                 return [self.decode(y.float()) for y in self.model(x, full=True)]
             y = self.model(x, **kwargs)
-        return self.decode(y.float())
+        y = self.decode(y.float())  # (B, T, D), or (2B, T, D) mirror-averaged
+        if self.mirror is not None:
+            frames = y.shape[1]
+            twin = self.mirror(y[batch:].reshape(batch, frames, self.num_joints, 3))  # mirrored back
+            y = 0.5 * (y[:batch] + twin.reshape(batch, frames, -1))
+        return y
+
+    def mirror_averaged(self, joint_names: Sequence[str]) -> "Predictor":
+        """A copy that predicts each window twice, as it is and mirrored left-right, and returns the mean
+        of the first prediction and the mirror image of the second (test-time augmentation).
+
+        Position (xyz) models only: a rotation does not mirror on every skeleton (`augment`).
+        `joint_names` names the model's J joints in order; their twins and the lateral axis come
+        from the names and the normaliser's mean positions, as for training's mirroring. Costs a
+        second forward pass; the model and normaliser are shared with this predictor."""
+        if self.representation != representations.POSITIONS:
+            raise MotionpredError(f"{self.name or 'this model'}: mirror averaging needs a position (xyz) model, "
+                                  f"not {self.representation}: a rotation does not mirror on every skeleton")
+        if len(joint_names) != self.num_joints:
+            raise MotionpredError(f"mirror averaging: {len(joint_names)} joint names for a model of "
+                                  f"{self.num_joints} joints")
+        mean = self.normalizer.mean.reshape(-1, 3).cpu().numpy()  # (J, 3)
+        return replace(self, mirror=Mirror(list(joint_names), mean))
 
     def inference_copy(self, dtype: torch.dtype = torch.bfloat16) -> "Predictor":
         """A copy for prediction only, with the model's weights cast to `dtype` once.
@@ -115,7 +146,10 @@ class Predictor:
                                       self.num_joints)
 
     @classmethod
-    def from_checkpoint(cls, ckpt: dict | str | os.PathLike, device: str | torch.device = "cpu") -> "Predictor":
+    def from_checkpoint(cls, ckpt: dict | str | os.PathLike, device: str | torch.device = "cpu",
+                        mirror_average: bool = False) -> "Predictor":
+        """The model of a checkpoint (a path or the loaded dict); with `mirror_average`, `mirror_averaged`
+        on the joints it predicts."""
         if not isinstance(ckpt, dict):
             ckpt = load_checkpoint(ckpt)
         m = ckpt["model"]
@@ -123,9 +157,13 @@ class Predictor:
         model.load_state_dict(ckpt["state_dict"])
         norm = representations.Normalizer(ckpt["normalization"]["mean"], ckpt["normalization"]["std"])
         data = ckpt["data"]
-        return cls(model=model, representation=m["representation"], normalizer=norm, num_joints=m["num_joints"],
-                   src_len=m["src_len"], tgt_len=m["tgt_len"], fps=float(data["fps"]),
-                   skeleton=Skeleton.from_dict(data["skeleton"]), name=m["name"]).to(device)
+        predictor = cls(model=model, representation=m["representation"], normalizer=norm, num_joints=m["num_joints"],
+                        src_len=m["src_len"], tgt_len=m["tgt_len"], fps=float(data["fps"]),
+                        skeleton=Skeleton.from_dict(data["skeleton"]), name=m["name"]).to(device)
+        if not mirror_average:
+            return predictor
+        joints = m.get("xyz_joints") or range(m["num_joints"])  # a position model's own joints
+        return predictor.mirror_averaged([predictor.skeleton.names[j] for j in joints])
 
 
 def predict_file(predictor: Predictor, path: str | os.PathLike, out: str | os.PathLike,

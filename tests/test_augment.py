@@ -51,7 +51,7 @@ def _positions(batch=6, frames=9):
 def test_mirror_swaps_twins_and_negates_the_lateral_axis():
     names, mean, window = _positions()
     aug = augment.Augmenter(["mirror"], positions=True, names=names, mean_positions=mean)
-    assert aug.axis == 0
+    assert aug.mirror_of.axis == 0
     rng = np.random.default_rng(3)
     picks = np.random.default_rng(3).random(len(window)) < 0.5
     assert 0 < picks.sum() < len(window)

@@ -130,3 +130,25 @@ def test_a_bad_validation_rule_is_one_line_and_exit_2(tmp_path):
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert "--validation" in done.stderr and "'middle'" in done.stderr
     assert not (tmp_path / "work").exists()
+
+
+def test_mirror_average_refuses_a_rotation_recipe_in_one_line(tmp_path):
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standard.py"), "--data", str(tmp_path),
+                           "--work", str(tmp_path / "work"), "--recipes", "gcn-xyz,mlp-aa", "--mirror-average"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "--mirror-average" in done.stderr and "mlp-aa" in done.stderr and "gcn-xyz" not in done.stderr
+    assert not (tmp_path / "work").exists()
+
+
+def test_a_mirror_averaged_row_is_named_and_says_what_it_scored():
+    result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    key, model = next((k, m) for k, m in result["models"].items() if m["checkpoint"] == "best")
+    assert standard.row_name(model["recipe_name"], standard.validation_rule(model), "best", True) \
+        == key + " (mirror-averaged)"
+    assert standard.row_name("gcn-xyz", "file", "last", True) == "gcn-xyz (validation: file) (last epoch) (mirror-averaged)"
+    text = standard.markdown(dict(result, models={key + " (mirror-averaged)": dict(model, mirror_averaged=True,
+                                                                                   validation_error=61.234)}))
+    assert f"## {key} (mirror-averaged)" in text and "Mirror-averaged (`evaluate --mirror-average`)" in text
+    assert "predictor scored here: 61.23 mm" in text
+    assert "Mirror-averaged" not in standard.markdown(dict(result, models={key: model}))

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from motionpred import kinematics, losses, models, representations
+from motionpred.augment import Augmenter
 from motionpred.config import Config
 from motionpred.dataset import PreparedData, WindowDataset, prepare_protocol
 from motionpred.errors import MotionpredError
@@ -223,3 +224,95 @@ def test_the_stages_loss_fits_each_early_stage_to_a_target_smoothed_once_more(h3
         Config.from_dict({**base, "model": {"name": "gcn"}, "loss": {"base": "mpjpe", "stages": 1.0}})
     with pytest.raises(MotionpredError, match="loss.stages: expected 0: model 'mlp' predicts in one stage, got 1.0"):
         Config.from_dict({**base, "model": {"name": "mlp"}, "loss": {"base": "mpjpe", "stages": 1.0}})
+
+
+# --- mirror averaging (test-time augmentation) ---------------------------------------------------
+
+def _naive_mirror(x: torch.Tensor, names: list[str], axis: int) -> torch.Tensor:
+    """(..., J, 3) mirrored by spelling the twins out: Left <-> Right, L_ <-> R_."""
+    swap = {"Left": "Right", "Right": "Left", "L_": "R_", "R_": "L_"}
+    twins = []
+    for name in names:
+        side = next((s for s in swap if name.startswith(s)), None)
+        twins.append(names.index(swap[side] + name[len(side):]) if side else names.index(name))
+    out = x[..., twins, :].clone()
+    out[..., axis] *= -1
+    return out
+
+
+@pytest.fixture(scope="module")
+def xyz_run(h36m, tmp_path_factory):
+    run = tmp_path_factory.mktemp("xyz-run") / "run"
+    cfg = Config.from_dict({
+        "data": {"path": str(h36m.root), "representation": "xyz", "train_stride": 10},
+        "model": {"name": "mlp", "params": {"num_blocks": 2}},
+        "loss": {"base": "mpjpe"}, "optim": {"lr": 1e-3},
+        "train": {"epochs": 1, "batch_size": 128, "tensorboard": False, "seed": 0, "device": "cpu"}})
+    train(cfg, run, progress=False)
+    return run
+
+
+def test_mirror_averaging_is_the_mean_of_the_window_and_its_mirror_image_and_mirror_equivariant(h36m, xyz_run):
+    from motionpred.predict import Predictor
+
+    plain = Predictor.from_checkpoint(xyz_run / "best.pt")
+    averaged = Predictor.from_checkpoint(xyz_run / "best.pt", mirror_average=True)
+    names = [h36m.skeleton.names[j] for j in h36m.xyz_joints]
+    # the lateral axis of training's mirroring (test_augment checks how it is found)
+    axis = averaged.mirror.axis
+    trained = Augmenter(["mirror"], positions=True, names=names, mean_positions=plain.normalizer.mean.numpy())
+    assert trained.mirror_of.axis == axis
+    val = WindowDataset(h36m, "validation", source="positions")
+    src, _ = val.batch(np.arange(min(16, len(val))))
+    src = src.reshape(src.shape[0], src.shape[1], len(names), 3)  # (B, S, J, 3) mm
+    joints = (src.shape[0], h36m.tgt_len, len(names), 3)
+    once = plain.predict_features(src).reshape(joints)
+    of_mirror = plain.predict_features(_naive_mirror(src, names, axis)).reshape(joints)
+    expected = 0.5 * (once + _naive_mirror(of_mirror, names, axis))
+    got = averaged.predict_features(src).reshape(joints)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-3)
+    assert (got - once).abs().max() > 1e-2  # the trained mlp is not symmetric by itself
+    # so the averaged model predicts the mirror image of a mirrored window's prediction
+    torch.testing.assert_close(averaged.predict_features(_naive_mirror(src, names, axis)).reshape(joints),
+                               _naive_mirror(got, names, axis), rtol=1e-5, atol=1e-3)
+    # the model and normaliser are shared, not copied
+    assert averaged.model is plain.model or all(
+        torch.equal(a, b) for a, b in zip(averaged.model.state_dict().values(), plain.model.state_dict().values()))
+
+
+def test_mirror_averaging_refuses_a_rotation_model_and_training(h36m, xyz_run):
+    from motionpred.predict import Predictor
+
+    rotations = zero_velocity_predictor(h36m, "aa")
+    with pytest.raises(MotionpredError, match="position \\(xyz\\) model"):
+        rotations.mirror_averaged(h36m.skeleton.names)
+    averaged = Predictor.from_checkpoint(xyz_run / "best.pt", mirror_average=True)
+    with pytest.raises(MotionpredError, match="joint names"):
+        Predictor.from_checkpoint(xyz_run / "best.pt").mirror_averaged(["Hips"])
+    src = torch.zeros(2, h36m.src_len, averaged.num_joints, 3)
+    with pytest.raises(MotionpredError, match="does not train"):
+        averaged.forward_features(src, full=True)
+
+
+def test_evaluate_protocol_mirror_average_scores_the_averaged_predictions(h36m, xyz_run, tmp_path, capsys):
+    from motionpred import cli
+
+    reports = {}
+    for flags in ([], ["--mirror-average"]):
+        out = tmp_path / f"report{len(flags)}.json"
+        assert cli.main(["evaluate", str(xyz_run), "--data", str(h36m.root), "--protocol", "h36m", "--json",
+                         str(out), "--device", "cpu", "-q", *flags]) == 0, capsys.readouterr().err
+        reports[bool(flags)] = json.loads(out.read_text())
+    assert "(mirror-averaged)" in capsys.readouterr().out
+    plain, averaged = reports[False], reports[True]
+    assert not plain["mirror_averaged"] and averaged["mirror_averaged"]
+    assert averaged["model"] == "run (mirror-averaged)"
+    table = next(t for t in plain["tables"] if "skipped" not in plain["tables"][t])
+    assert plain["tables"][table]["mean"] != averaged["tables"][table]["mean"]
+    # zero-velocity is the same on the same windows
+    assert plain["tables"][table]["zero_velocity"] == averaged["tables"][table]["zero_velocity"]
+    for argv, needle in ((["--model", "zero_velocity", "--protocol", "h36m"], "RUN folders"),
+                         ([str(xyz_run)], "--protocol")):
+        assert cli.main(["evaluate", *argv, "--data", str(h36m.root), "--mirror-average", "-q"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--mirror-average" in err[0] and needle in err[0], err
