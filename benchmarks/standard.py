@@ -206,7 +206,17 @@ def trained_on(result: dict, model: dict) -> str:
     where = model.get("scored", {}).get("machine", result["machine"])
     cpu = where.get("cpu", "?") + (f" ({where['kernels']})" if where.get("kernels") else "")
     date = model.get("scored", {}).get("date", result["date"])
-    return f"{date}, {t['epochs']} epochs, {t.get('precision') or 'precision not recorded'}, {cpu}"
+    seed = "" if len(seeds(result)) == 1 else f"seed {row_seed(result, model)}, "
+    return f"{date}, {seed}{t['epochs']} epochs, {t.get('precision') or 'precision not recorded'}, {cpu}"
+
+
+def row_seed(result: dict, model: dict) -> int:
+    """The seed a row was trained with (rows before it was recorded per row: the report's)."""
+    return model.get("seed", result["seed"])
+
+
+def seeds(result: dict) -> set[int]:
+    return {row_seed(result, m) for m in result["models"].values()} or {result["seed"]}
 
 
 def summary(result: dict) -> list[str]:
@@ -271,6 +281,7 @@ def keep_rows(result: dict, earlier: dict, recipes: list[str], rule: str = "tail
         model = dict(model)
         model.setdefault("scored", {"date": earlier["date"], "git": earlier["git"], "machine": earlier["machine"]})
         model.setdefault("validation", earlier["validation"])
+        model.setdefault("seed", earlier["seed"])
         result["models"][key] = model
         result["minutes"].setdefault(model["recipe_name"], earlier["minutes"][model["recipe_name"]])
 
@@ -284,7 +295,9 @@ def markdown(result: dict) -> str:
     lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
              f"Written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}`; "
              f"python {result['machine']['python']}, torch {result['machine']['torch']}, "
-             f"{result['machine']['cores']} cores, CPU only. Seed {result['seed']}; training budgets (minutes): "
+             f"{result['machine']['cores']} cores, CPU only. "
+             + (f"Seed {result['seed']}" if len(seeds(result)) == 1 else "Seeds: each row's `trained` column names its own")
+             + "; training budgets (minutes): "
              f"{', '.join(f'{k} {v:g}' for k, v in result['minutes'].items())}. Numbers only; the JSON beside this file holds them all."
              + (" Rows kept from an earlier report (`--keep`) name the date, commit and CPU they were trained and "
                 "scored on in their section." if any(_kept(result, m) for m in result["models"].values()) else ""), "",
@@ -497,6 +510,7 @@ def main() -> int:
                 result["models"][key] = {"recipe_name": name, "recipe": RECIPES[name], "checkpoint": checkpoint,
                                          "validation_rule": rule, "validation": data.protocol["validation"],
                                          "mirror_averaged": averaged, "validation_error": validation_error(predictor, data),
+                                         "seed": args.seed,
                                          "scored": {"date": result["date"], "git": result["git"],
                                                     "machine": result["machine"]},
                                          "train": trained, "report": report, "comparison": compare(report)}

@@ -152,3 +152,18 @@ def test_a_mirror_averaged_row_is_named_and_says_what_it_scored():
     assert f"## {key} (mirror-averaged)" in text and "Mirror-averaged (`evaluate --mirror-average`)" in text
     assert "predictor scored here: 61.23 mm" in text
     assert "Mirror-averaged" not in standard.markdown(dict(result, models={key: model}))
+
+
+def test_a_row_of_another_seed_names_its_seed_and_is_kept_with_it():
+    result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    assert "seed " not in "\n".join(standard.summary(result))  # one seed: said once, in the header
+    key = next(iter(result["models"]))
+    mixed = dict(result, models={**result["models"], key: dict(result["models"][key], seed=1)})
+    text = standard.markdown(mixed)
+    assert "Seeds: each row's `trained` column names its own" in text and f"Seed {result['seed']};" not in text
+    row = next(line for line in standard.summary(mixed) if line.startswith(f"| {key} |"))
+    assert ", seed 1, " in row
+    later = {**result, "models": {}, "minutes": {}}
+    standard.keep_rows(later, mixed, recipes=[])
+    assert later["models"][key]["seed"] == 1
+    assert {m["seed"] for k, m in later["models"].items() if k != key} == {result["seed"]}
