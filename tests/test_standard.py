@@ -73,7 +73,8 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
         if "comparison" in model:
             machine = model["scored"]["machine"]
             cpu = machine["cpu"] + (f" ({machine['kernels']})" if "kernels" in machine else "")  # recorded since 4309cf7
-            assert rows[key].endswith(f"| {model['scored']['date']}, {model['train']['epochs']} epochs, "
+            seed = "" if len(standard.seeds(now)) == 1 else f"seed {standard.row_seed(now, model)}, "
+            assert rows[key].endswith(f"| {model['scored']['date']}, {seed}{model['train']['epochs']} epochs, "
                                       f"{model['train'].get('precision') or 'precision not recorded'}, "
                                       f"{cpu} |"), key
     # kept once, kept again: the row keeps its own provenance, not the second report's
@@ -91,10 +92,11 @@ def test_rows_of_another_validation_rule_stand_beside_the_same_recipe(tmp_path):
     recipe beside it (`--keep` replaces only the same recipe and rule), and each section names its
     validation windows once two rules are in one report."""
     earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    file_rule = {m["recipe_name"] for m in earlier["models"].values() if standard.validation_rule(m) != "tail"}
     first = next(m for m in earlier["models"].values() if standard.validation_rule(m) == "tail"
-                 and m["checkpoint"] == "best" and m["recipe_name"] in earlier["models"])
+                 and m["checkpoint"] == "best" and m["recipe_name"] in earlier["models"]
+                 and m["recipe_name"] not in file_rule)  # a recipe with tail rows only
     run = first["recipe_name"]
-    assert not [m for m in earlier["models"].values() if m["recipe_name"] == run and standard.validation_rule(m) != "tail"]
     file_text = "one whole training file of each action (a test's stand-in)"
     now = json.loads(json.dumps(earlier))
     now.update(git="f" * 40, date="2027-01-01", minutes={run: 60.0}, validation=file_text)
