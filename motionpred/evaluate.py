@@ -445,7 +445,8 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
     meta = data.protocol
     return {
         "protocol": protocol.name, "model": predictor.name, "representation": predictor.representation,
-        "mirror_averaged": predictor.mirror is not None, "src_len": data.src_len, "tgt_len": data.tgt_len, "observed_frames": observed, "fps": data.fps,
+        "mirror_averaged": predictor.mirror is not None,
+        "src_len": data.src_len, "tgt_len": data.tgt_len, "observed_frames": observed, "fps": data.fps,
         "horizon_frames": [k + 1 for k in frames], "label_ms": labels,
         "real_ms": None if real is None else [round(r, 1) for r in real],
         "time_labels": (f"columns are the tables' labels, {protocol.label_ms_per_frame:g} ms per predicted frame"
