@@ -158,7 +158,9 @@ def test_a_mirror_averaged_row_is_named_and_says_what_it_scored():
 
 def test_a_row_of_another_seed_names_its_seed_and_is_kept_with_it():
     result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
-    assert "seed " not in "\n".join(standard.summary(result))  # one seed: said once, in the header
+    result["models"] = {k: dict(m, seed=result["seed"]) for k, m in result["models"].items()}  # one seed
+    assert "seed " not in "\n".join(standard.summary(result))  # said once, in the header
+    assert f"Seed {result['seed']};" in standard.markdown(result)
     key = next(iter(result["models"]))
     mixed = dict(result, models={**result["models"], key: dict(result["models"][key], seed=1)})
     text = standard.markdown(mixed)
