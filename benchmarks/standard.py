@@ -216,6 +216,7 @@ def row_seed(result: dict, model: dict) -> int:
 
 
 def seeds(result: dict) -> set[int]:
+    """The seeds of a report's rows: more than one, and the summary names each row's."""
     return {row_seed(result, m) for m in result["models"].values()} or {result["seed"]}
 
 

@@ -275,9 +275,10 @@ def test_mirror_averaging_is_the_mean_of_the_window_and_its_mirror_image_and_mir
     # so the averaged model predicts the mirror image of a mirrored window's prediction
     torch.testing.assert_close(averaged.predict_features(_naive_mirror(src, names, axis)).reshape(joints),
                                _naive_mirror(got, names, axis), rtol=1e-5, atol=1e-3)
-    # the model and normaliser are shared, not copied
-    assert averaged.model is plain.model or all(
-        torch.equal(a, b) for a, b in zip(averaged.model.state_dict().values(), plain.model.state_dict().values()))
+    # mirror_averaged shares the model and normaliser, it does not copy them
+    shared = plain.mirror_averaged(names)
+    assert shared.model is plain.model and shared.normalizer is plain.normalizer and plain.mirror is None
+    torch.testing.assert_close(shared.predict_features(src).reshape(joints), got)
 
 
 def test_mirror_averaging_refuses_a_rotation_model_and_training(h36m, xyz_run):
