@@ -122,7 +122,7 @@ def main() -> int:
                     r = rows[-1]
                     print(f"[bench_scale] {name} {dtype}: {r['windows_per_s']:.0f} windows/s", file=sys.stderr)
     finally:
-        distributed.stop(world)
+        distributed.stop(world, failed=sys.exc_info()[1] is not None)
     if not world.main:
         return 0
     gpu = torch.cuda.get_device_name(device) if device.type == "cuda" else None

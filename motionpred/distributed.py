@@ -76,8 +76,14 @@ def start(world: World, device: torch.device) -> torch.device:
     return device
 
 
-def stop(world: World) -> None:
+def stop(world: World, failed: bool = False) -> None:
+    """Leave the process group. After a normal end every rank first waits for the others
+    (a barrier), so that none closes its connections while a peer is still taking in the last
+    collective (gloo aborts a process whose peer hangs up mid-message); after a failure
+    (``failed``) it leaves at once, since a peer may be gone and would never arrive."""
     if world.distributed and dist.is_initialized():
+        if not failed:
+            dist.barrier()
         dist.destroy_process_group()
 
 

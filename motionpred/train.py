@@ -29,6 +29,7 @@ import logging
 import math
 import re
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -585,7 +586,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                 break
     finally:
         events.close()
-        distributed.stop(world)
+        distributed.stop(world, failed=sys.exc_info()[1] is not None)
     best = state["best"]
     # doing nothing (repeating the last observed frame) on the same windows: the bar a model must clear
     baseline = _validation_metrics(zero_velocity_predictor(data, rep), val_set, data, t.eval_batch_size)[val_key] \

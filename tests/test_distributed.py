@@ -21,6 +21,12 @@ ARGS = ["--model", "mlp", "--batch-size", "32", "--set", "model.num_blocks=2", "
 WEIGHT_TOLERANCE = 1e-4  # two half-batch gradients averaged by gloo differ from one batch's in the last bits
 
 
+def what_the_ranks_said(stderr: str) -> str:
+    """A failed torchrun's stderr for an assertion: the ranks' own lines come first (an abort's
+    reason among them) and torchrun's summary of the failure last, so keep both ends."""
+    return stderr if len(stderr) <= 5000 else f"{stderr[:3000]}\n[...]\n{stderr[-2000:]}"
+
+
 def torchrun(*args: str, processes: int = 2, wait: bool = True, timeout: float = 240):
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={processes}",
                "-m", "motionpred", "train", *args]
@@ -28,7 +34,7 @@ def torchrun(*args: str, processes: int = 2, wait: bool = True, timeout: float =
     if not wait:
         return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     proc = subprocess.run(command, env=env, capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == 0, what_the_ranks_said(proc.stderr)
     return proc
 
 
@@ -157,7 +163,7 @@ def test_the_scaling_benchmark_runs_on_two_processes(tmp_path):
                "--warmup", "1", "--threads", "1", "--json", str(out)]
     proc = subprocess.run(command, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True,
                           timeout=240)
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.returncode == 0, what_the_ranks_said(proc.stderr)
     rows = json.loads(out.read_text())["rows"]
     assert [(r["model"], r["processes"]) for r in rows] == [("mlp", 2), ("gcn", 2)]
     assert all(r["windows_per_s"] > 0 and r["steps"] >= 1 for r in rows)
