@@ -79,6 +79,9 @@ class TrainConfig:
     tensorboard: bool = True  # write TensorBoard events when tensorboard is installed
     eval_batch_size: int = 256
     workers: int = 0  # DataLoader processes gathering batches (0: in the training process; on a GPU, 4 or so)
+    # position (xyz) models: validate, and choose best.pt, on mirror-averaged predictions, as
+    # `evaluate --mirror-average` scores them (a model trained with data.augment=mirror)
+    validate_mirror_averaged: bool = False
 
 
 @dataclass
@@ -160,6 +163,10 @@ class Config:
         check.number("train.teacher_forcing_until", t.teacher_forcing_until, at_least=0, at_most=1)
         check.integer("train.threads", t.threads, at_least=0)
         check.integer("train.eval_batch_size", t.eval_batch_size, at_least=1)
+        if t.validate_mirror_averaged and d.representation != representations.POSITIONS:
+            check.fail("train.validate_mirror_averaged", f"false with data.representation={d.representation} "
+                       f"(mirror averaging needs a position model, {representations.POSITIONS})",
+                       t.validate_mirror_averaged)
         return self
 
 

@@ -381,6 +381,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     # what is validated and saved: the average where there is one
     kept_model = model if ema is None else ema.module
     val_predictor = predictor if ema is None else dataclasses.replace(predictor, model=kept_model)
+    if cfg.train.validate_mirror_averaged:  # as `evaluate --mirror-average` will score it
+        val_predictor = val_predictor.mirror_averaged([data.skeleton.names[j] for j in data.xyz_joints])
     horizons = default_horizons(data.tgt_len)
     # the checkpoint is chosen on the error averaged over the validation actions the test tables
     # score (evaluate.scored_actions: the windows are spread unevenly over actions), where the

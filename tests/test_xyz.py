@@ -295,6 +295,29 @@ def test_mirror_averaging_refuses_a_rotation_model_and_training(h36m, xyz_run):
         averaged.forward_features(src, full=True)
 
 
+def test_training_can_validate_and_choose_on_mirror_averaged_predictions(h36m, xyz_run, tmp_path):
+    from motionpred.predict import Predictor
+
+    cfg = Config.from_dict({**json.loads((xyz_run / "config.json").read_text()),
+                            "train": {**json.loads((xyz_run / "config.json").read_text())["train"],
+                                      "validate_mirror_averaged": True}})
+    run = tmp_path / "averaged"
+    result = train(cfg, run, progress=False)
+    plain, averaged = (json.loads((r / "metrics.jsonl").read_text().splitlines()[-1]) for r in (xyz_run, run))
+    # validation does not change training (same seed, same weights) ...
+    for key, value in torch.load(xyz_run / "last.pt", weights_only=True)["state_dict"].items():
+        torch.testing.assert_close(torch.load(run / "last.pt", weights_only=True)["state_dict"][key], value)
+    # ... only what is validated: the averaged predictions, as evaluate --mirror-average makes them
+    val = WindowDataset(h36m, "validation", source="positions")
+    expected = validation_mpjpe(Predictor.from_checkpoint(run / "last.pt", mirror_average=True), val, h36m)
+    assert averaged["val_mpjpe"] == pytest.approx(expected, rel=1e-5)
+    assert averaged["val_mpjpe"]["mean"] != pytest.approx(plain["val_mpjpe"]["mean"], rel=1e-4)
+    assert result.best_mae == averaged["val_mpjpe"]
+    with pytest.raises(MotionpredError, match="train.validate_mirror_averaged: expected false with "
+                                              "data.representation=aa"):
+        Config.from_dict({"data": {"representation": "aa"}, "train": {"validate_mirror_averaged": True}})
+
+
 def test_evaluate_protocol_mirror_average_scores_the_averaged_predictions(h36m, xyz_run, tmp_path, capsys):
     from motionpred import cli
 
