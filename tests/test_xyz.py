@@ -298,9 +298,8 @@ def test_mirror_averaging_refuses_a_rotation_model_and_training(h36m, xyz_run):
 def test_training_can_validate_and_choose_on_mirror_averaged_predictions(h36m, xyz_run, tmp_path):
     from motionpred.predict import Predictor
 
-    cfg = Config.from_dict({**json.loads((xyz_run / "config.json").read_text()),
-                            "train": {**json.loads((xyz_run / "config.json").read_text())["train"],
-                                      "validate_mirror_averaged": True}})
+    plain_cfg = json.loads((xyz_run / "config.json").read_text())
+    cfg = Config.from_dict({**plain_cfg, "train": {**plain_cfg["train"], "validate_mirror_averaged": True}})
     run = tmp_path / "averaged"
     result = train(cfg, run, progress=False)
     plain, averaged = (json.loads((r / "metrics.jsonl").read_text().splitlines()[-1]) for r in (xyz_run, run))
