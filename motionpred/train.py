@@ -363,8 +363,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     if len(train_set) == 0:
         raise MotionpredError(f"{data.root}: no training windows of {observed + data.tgt_len} frames")
     val_set = WindowDataset(data, "validation", source=source)
-    augmenter = Augmenter(cfg.data.augment_kinds(), positions,
-                          names=[data.skeleton.names[j] for j in data.xyz_joints] if positions else None,
+    # a position model's joints by name: mirroring finds the left-right twins by them
+    joint_names = [data.skeleton.names[j] for j in data.xyz_joints] if positions else None
+    augmenter = Augmenter(cfg.data.augment_kinds(), positions, names=joint_names,
                           mean_positions=normalizer.mean.reshape(-1, 3).cpu().numpy() if positions else None,
                           observed=observed if observed < data.src_len else None)
     if len(val_set) == 0:
@@ -382,7 +383,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     kept_model = model if ema is None else ema.module
     val_predictor = predictor if ema is None else dataclasses.replace(predictor, model=kept_model)
     if cfg.train.validate_mirror_averaged:  # as `evaluate --mirror-average` will score it
-        val_predictor = val_predictor.mirror_averaged([data.skeleton.names[j] for j in data.xyz_joints])
+        val_predictor = val_predictor.mirror_averaged(joint_names)
     horizons = default_horizons(data.tgt_len)
     # the checkpoint is chosen on the error averaged over the validation actions the test tables
     # score (evaluate.scored_actions: the windows are spread unevenly over actions), where the
