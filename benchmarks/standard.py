@@ -86,7 +86,9 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # with left-right mirroring or time reversal of half the training windows (data.augment),
 # -reencode with PGBIG's re-encoding of each stage's output as the next stage's input
 # (model.params.reencode), -mirror-avg is -mirror validated (and its best.pt chosen) on
-# mirror-averaged predictions (train.validate_mirror_averaged); their hours are in
+# mirror-averaged predictions (train.validate_mirror_averaged), -mirror-avg-ema that with
+# -ema's moving average (validated, chosen and saved averaged: its validation error moves far less
+# from epoch to epoch than the trained weights', whose minimum picked noise); their hours are in
 # docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
