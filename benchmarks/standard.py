@@ -89,9 +89,8 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # mirror-averaged predictions (train.validate_mirror_averaged), -mirror-avg-ema that with
 # -ema's moving average (validated, chosen and saved averaged: its validation error moves far less
 # from epoch to epoch than the trained weights', whose minimum picked noise), -mirror-h192 is
-# -mirror with 192 features per node instead of 256 (about 1.5 times the steps in the same minutes:
-# the trained weights fit the training windows far better than the validation ones, and the test
-# error still falls at the end of every hour); their hours are in
+# -mirror with 192 features per node instead of 256 (1,812,211 parameters: 15 % more steps in its
+# hour than -mirror's of the same seed, but no lower test error); their hours are in
 # docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
