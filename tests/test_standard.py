@@ -161,13 +161,13 @@ def test_a_row_of_another_seed_names_its_seed_and_is_kept_with_it():
     result["models"] = {k: dict(m, seed=result["seed"]) for k, m in result["models"].items()}  # one seed
     assert "seed " not in "\n".join(standard.summary(result))  # said once, in the header
     assert f"Seed {result['seed']};" in standard.markdown(result)
-    key = next(iter(result["models"]))
-    mixed = dict(result, models={**result["models"], key: dict(result["models"][key], seed=1)})
+    key, other = next(iter(result["models"])), result["seed"] + 1  # a seed that differs from the report's
+    mixed = dict(result, models={**result["models"], key: dict(result["models"][key], seed=other)})
     text = standard.markdown(mixed)
     assert "Seeds: each row's `trained` column names its own" in text and f"Seed {result['seed']};" not in text
     row = next(line for line in standard.summary(mixed) if line.startswith(f"| {key} |"))
-    assert ", seed 1, " in row
+    assert f", seed {other}, " in row
     later = {**result, "models": {}, "minutes": {}}
     standard.keep_rows(later, mixed, recipes=[])
-    assert later["models"][key]["seed"] == 1
+    assert later["models"][key]["seed"] == other
     assert {m["seed"] for k, m in later["models"].items() if k != key} == {result["seed"]}
