@@ -373,14 +373,16 @@ def _published_beside(pub, entry: dict) -> dict:
 
 
 def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int = 256, progress: bool = False,
-                      baseline: bool = True, bf16: bool = False) -> dict:
+                      baseline: bool = True, bf16: bool = False, observed_frames: int | None = None) -> dict:
     """Every table of the folder's protocol (angles and 3D, each window rule) for one model, and
     zero-velocity's on the same windows: the report `evaluate --protocol` prints and writes.
 
     Errors are per frame at the horizons (not cumulative), per action and as the tables average
     them; horizons are labelled as the tables label them (`label_ms`), with the time they really
     span in these files (`real_ms`). Models may be angle models (scored on both metrics, 3D by the
-    protocol's FK) or position ("xyz") models (3D only)."""
+    protocol's FK) or position ("xyz") models (3D only). `observed_frames` scores on the windows of
+    that many observed frames instead of those of the frames the model reads (at least those, at
+    most the folder's): models of different input lengths then compare on the same windows."""
     from motionpred import protocols
 
     if not data.protocol:
@@ -403,6 +405,11 @@ def evaluate_protocol(predictor: Predictor, data: PreparedData, batch_size: int 
     # a model that reads only its last frames is scored on the windows of that input length
     # (PGBIG's "all" rule has T - I - O + 1 per file: more, and earlier, for a smaller I)
     observed = predictor.observed_frames
+    if observed_frames is not None:
+        if not predictor.observed_frames <= observed_frames <= data.src_len:
+            raise MotionpredError(f"observed_frames: the model reads {predictor.observed_frames} frames and "
+                                  f"{data.root} holds {data.src_len}; got {observed_frames}")
+        observed = observed_frames
     for rule in dict.fromkeys(t.window_rule for t in protocol.tables):
         windows = data.protocol_windows(rule, observed)
         rule_tables = [t for t in protocol.tables if t.window_rule == rule]

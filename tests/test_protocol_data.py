@@ -22,6 +22,7 @@ import pytest
 
 from motionpred import cli, protocols
 from motionpred.dataset import PreparedData, prepare_protocol
+from motionpred.errors import MotionpredError
 from motionpred.evaluate import evaluate_protocol, zero_velocity_predictor
 from motionpred.protocols import skeletons as psk
 from motionpred.protocols import windows as pw
@@ -769,3 +770,11 @@ def test_a_model_reading_its_last_frames_is_scored_on_the_windows_of_that_input_
         assert table["zero_velocity"]["mean"][label] == pytest.approx(want, abs=1e-3), label
     zero = evaluate_protocol(zero_velocity_predictor(data), data)["tables"]["3d-all"]
     assert zero["observed_frames"] == src_len and zero["windows"] == len(data.protocol_windows("all"))
+    # asked to, the GCN is scored on the windows of all 50 observed frames: zero-velocity's there
+    same = evaluate_protocol(predictor, data, observed_frames=src_len)["tables"]["3d-all"]
+    assert same["observed_frames"] == src_len and same["windows"] == zero["windows"]
+    for label, value in zero["mean"].items():
+        assert same["mean"][label] == pytest.approx(value, abs=1e-2), label
+    for wrong in (observed - 1, src_len + 1):
+        with pytest.raises(MotionpredError, match="observed_frames"):
+            evaluate_protocol(predictor, data, observed_frames=wrong)
