@@ -94,7 +94,9 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # GCN reading all 50 observed frames (model.params.input_frames=50; LTD and PGBIG read the last 10:
 # 50 were lower on the test windows from 320 ms in 4-epoch pairs, higher on validation; over an
 # hour worse on both), -mirror-b32 is -mirror at batch 32 (LTD and PGBIG: 16; more, noisier steps:
-# a tie with 64 over an hour); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
+# a tie with 64 over an hour), -mirror-swa is -mirror with the equal average of the weights over
+# the hour's last 15 % (optim.swa=0.15: the cosine lr's last, nearly flat stretch) validated and
+# saved; their hours are in docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

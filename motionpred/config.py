@@ -63,6 +63,8 @@ class OptimConfig:
     schedule: str = "constant"  # constant | cosine (lr -> min_lr over the run)
     min_lr: float = 0.0  # cosine: the lr at the end of the run
     ema: float = 0.0  # decay of an exponential moving average of the weights per step (0: off); validated and saved
+    swa: float = 0.0  # equal-weight average of the weights after every step of the run's last share (0.1: its last
+    #                   tenth, by steps or --max-minutes as the cosine lr; 0: off); validated and saved once it starts
 
 
 @dataclass
@@ -150,6 +152,9 @@ class Config:
         check.choice("optim.schedule", o.schedule, SCHEDULES)
         check.number("optim.min_lr", o.min_lr, at_least=0)
         check.number("optim.ema", o.ema, at_least=0, below=1)
+        check.number("optim.swa", o.swa, at_least=0, at_most=1)
+        if o.swa > 0 and o.ema > 0:
+            check.fail("optim.swa", "0 with optim.ema (one average of the weights at a time)", o.swa)
         if o.schedule == "cosine" and o.name == "noam":
             check.fail("optim.schedule", "constant with noam (noam has its own schedule)", o.schedule)
         check.integer("train.epochs", t.epochs, at_least=1)

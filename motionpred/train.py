@@ -5,10 +5,13 @@ Writes into the run folder: ``config.json``, ``metrics.jsonl`` (one line per epo
 TensorBoard events under ``tb/`` when tensorboard is installed. ``resume=True`` continues a run
 from its ``last.pt`` (model, optimizer, schedule, RNG, epoch, elapsed time).
 
-``optim.ema`` > 0 keeps an exponential moving average of the weights (torch.optim.swa_utils'
-AveragedModel, updated after every step; BatchNorm statistics averaged too). The average is what
-is validated, chosen and saved as the checkpoint's ``state_dict``, so evaluate, predict and
-export use it unchanged; the trained weights travel beside it (``trained_state_dict``) for resume.
+``optim.ema`` > 0 keeps an exponential moving average of the weights, ``optim.swa`` > 0 the
+equal-weight average of the weights after every step of the run's last share (SWA over the end
+of the schedule: torch.optim.swa_utils' AveragedModel, updated after every step; BatchNorm
+statistics averaged too). Once it holds a step, the average is what is validated, chosen and
+saved as the checkpoint's ``state_dict``, so evaluate, predict and export use it unchanged; the
+trained weights travel beside it (``trained_state_dict``) for resume, with the steps averaged
+(``ema_steps`` or ``swa_steps``).
 
 A run folder is always resumable or clearly restartable, whenever the process is killed:
 - one process writes it at a time (`FOLDER/.motionpred.lock`; a second exits naming the holder);
@@ -375,15 +378,22 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     fit_whole = cfg.loss.observed > 0 or cfg.loss.stages > 0
     trainable = [p for p in model.parameters() if p.requires_grad]
     optimizer, scheduler = (None, None) if not trainable else make_optimizer(cfg, trainable)
-    ema = None
+    average, steps_key = None, None  # an average of the weights: exponential (optim.ema) or SWA's (optim.swa)
     if cfg.optim.ema > 0 and trainable:
-        ema = torch.optim.swa_utils.AveragedModel(
-            model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.optim.ema), use_buffers=True)
-    # what is validated and saved: the average where there is one
-    kept_model = model if ema is None else ema.module
-    val_predictor = predictor if ema is None else dataclasses.replace(predictor, model=kept_model)
-    if cfg.train.validate_mirror_averaged:  # as `evaluate --mirror-average` will score it
-        val_predictor = val_predictor.mirror_averaged(joint_names)
+        average, steps_key = torch.optim.swa_utils.AveragedModel(
+            model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.optim.ema), use_buffers=True), "ema_steps"
+    elif cfg.optim.swa > 0 and trainable:
+        average, steps_key = torch.optim.swa_utils.AveragedModel(model, use_buffers=True), "swa_steps"
+
+    def kept_model() -> torch.nn.Module:
+        """What is validated and saved: the average once it holds a step, else the trained weights."""
+        return average.module if average is not None and int(average.n_averaged) > 0 else model
+
+    def val_predictor() -> Predictor:
+        kept = kept_model()
+        p = predictor if kept is model else dataclasses.replace(predictor, model=kept)
+        # as `evaluate --mirror-average` will score it
+        return p.mirror_averaged(joint_names) if cfg.train.validate_mirror_averaged else p
     horizons = default_horizons(data.tgt_len)
     # the checkpoint is chosen on the error averaged over the validation actions the test tables
     # score (evaluate.scored_actions: the windows are spread unevenly over actions), where the
@@ -398,9 +408,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": None, "bad_epochs": 0, "history": []}
     if ckpt is not None:
         model.load_state_dict(ckpt.get("trained_state_dict", ckpt["state_dict"]))
-        if ema is not None:
-            ema.module.load_state_dict(ckpt["state_dict"])
-            ema.n_averaged.fill_(ckpt["ema_steps"])
+        if average is not None and ckpt.get(steps_key, 0) > 0:
+            average.module.load_state_dict(ckpt["state_dict"])
+            average.n_averaged.fill_(ckpt[steps_key])
         if optimizer is not None:
             optimizer.load_state_dict(ckpt["optimizer"])
             scheduler.load_state_dict(ckpt["scheduler"])
@@ -441,10 +451,10 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                 "model": {"name": cfg.model.name, "params": dict(cfg.model.params), "num_joints": num_joints,
                           "joint_dim": jd, "src_len": data.src_len, "tgt_len": data.tgt_len, "representation": rep,
                           "xyz_joints": data.xyz_joints if positions else None},
-                "state_dict": {k: v.detach().cpu() for k, v in kept_model.state_dict().items()},
-                **({} if ema is None else
+                "state_dict": {k: v.detach().cpu() for k, v in kept_model().state_dict().items()},
+                **({} if average is None else
                    {"trained_state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-                    "ema_steps": int(ema.n_averaged)}),
+                    steps_key: int(average.n_averaged)}),
                 "normalization": normalizer.state(),
                 "kinematics": data.meta["kinematics"],
                 "data": {"path": str(data.root), "fps": data.fps, "skeleton": data.skeleton.to_dict(),
@@ -521,8 +531,15 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     optimizer.step()
                     if cfg.optim.schedule != "cosine":  # the cosine lr is set before each step (above)
                         scheduler.step()
-                    if ema is not None:
-                        ema.update_parameters(model)
+                    if steps_key == "ema_steps":
+                        average.update_parameters(model)
+                    elif steps_key == "swa_steps":
+                        # the share of the run at this step, measured as the cosine lr's
+                        share = state["step"] / total_steps
+                        if budget_s:
+                            share = max(share, clock / budget_s)
+                        if share >= 1.0 - cfg.optim.swa:
+                            average.update_parameters(model)
                 state["step"] += 1
                 for k, v in parts.items():  # kept on the device: no synchronisation per batch
                     sums[k] = sums.get(k, 0.0) + v.detach() * src.shape[0]
@@ -556,7 +573,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     break
                 continue
             if len(val_set):
-                record.update(_validation_metrics(val_predictor, val_set, data, t.eval_batch_size, bf16, loss_fn))
+                record.update(_validation_metrics(val_predictor(), val_set, data, t.eval_batch_size, bf16, loss_fn))
+                if steps_key == "swa_steps":
+                    record["swa_steps"] = int(average.n_averaged)
                 score_now = record[val_key][score_key]
             else:
                 score_now = record["train_loss"]

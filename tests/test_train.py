@@ -426,3 +426,52 @@ def test_ema_saves_the_moving_average_of_the_weights_after_each_step(tiny_prepar
     predictor = Predictor.from_checkpoint(tmp_path / "ema" / "last.pt")
     for k, v in predictor.model.state_dict().items():
         assert torch.equal(v.cpu(), averaged["state_dict"][k]), k
+
+
+def test_swa_saves_the_equal_average_of_the_weights_over_the_runs_last_share(tiny_prepared, tmp_path, monkeypatch):
+    """optim.swa=0.5 over four one-step epochs: the weights after steps 3 and 4 (the run's second
+    half) are averaged with equal weight; until the average holds a step the trained weights are
+    validated and saved; a run killed after epoch 3 and resumed ends with the same average."""
+    from motionpred import train as train_module
+
+    def run(name: str, epochs: int, swa: float = 0.0, resume: bool = False) -> dict:
+        cfg = config(tiny_prepared, "gcn", epochs=epochs, batch_size=100_000)  # one batch: one step an epoch
+        cfg.model.params = {"hidden": 16, "num_blocks": 1}  # batch norms: their statistics are averaged too
+        cfg.optim.swa = swa
+        train(cfg, tmp_path / name, resume=resume, progress=False)
+        return torch.load(tmp_path / name / "last.pt", weights_only=True)
+
+    # a constant lr: the 3-epoch run's weights are the 4-epoch run's after its third step
+    w3, w4 = run("plain3", 3)["state_dict"], run("plain4", 4)["state_dict"]
+    averaged = run("swa", 4, swa=0.5)
+    assert [r["swa_steps"] for r in records(tmp_path / "swa")] == [0, 0, 1, 2]
+    for k in w4:
+        assert torch.equal(averaged["trained_state_dict"][k], w4[k]), k  # averaging does not change training
+        if w4[k].is_floating_point():
+            expected = (w3[k].double() + w4[k].double()) / 2
+            torch.testing.assert_close(averaged["state_dict"][k].double(), expected, rtol=1e-5, atol=1e-6)
+    assert averaged["swa_steps"] == 2
+    # before the average starts, the trained weights are validated; after, the average
+    plain, swa = records(tmp_path / "plain4"), records(tmp_path / "swa")
+    assert [r["val_mae"] for r in swa[:2]] == [r["val_mae"] for r in plain[:2]]
+    assert swa[2]["val_mae"] == plain[2]["val_mae"]  # an average of one step is that step's weights
+    assert swa[3]["val_mae"] != plain[3]["val_mae"]
+    predictor = Predictor.from_checkpoint(tmp_path / "swa" / "last.pt")  # what evaluate loads: the average
+    for k, v in predictor.model.state_dict().items():
+        assert torch.equal(v.cpu(), averaged["state_dict"][k]), k
+
+    original = train_module._write_metrics
+
+    def killed_after_epoch_3(path, history):
+        original(path, history)
+        if len(history) == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "_write_metrics", killed_after_epoch_3)
+    with pytest.raises(KeyboardInterrupt):
+        run("part", 4, swa=0.5)
+    monkeypatch.setattr(train_module, "_write_metrics", original)
+    resumed = run("part", 4, swa=0.5, resume=True)
+    for k in averaged["state_dict"]:
+        assert torch.equal(resumed["state_dict"][k], averaged["state_dict"][k]), k
+    assert resumed["swa_steps"] == 2
