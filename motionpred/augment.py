@@ -1,4 +1,4 @@
-"""Training-window augmentation: time reversal and left-right mirroring.
+"""Training-window augmentation: time reversal, left-right mirroring and speed changes.
 
 Each is applied to a random half of a batch's windows, drawn from the training loop's own numpy
 generator (so a seeded run is reproduced, resumed runs included):
@@ -10,6 +10,14 @@ generator (so a seeded run is reproduced, resumed runs included):
   with its right twin and the lateral coordinate negated. Only for positions (``xyz``): a local
   rotation mirrors to another rotation only when the two sides' bone frames are mirror images,
   which the skeletons of the readers do not promise.
+- ``speed``: the window read by the model played faster or slower, by a factor drawn
+  log-uniformly in [1/1.2, 1.2] (`SPEED_RANGE`), resampled by linear interpolation between
+  frames and anchored at its last frame, so a faster copy reads further into the window's past:
+  the unread frames of a model that reads only its last ones (LTD's and PGBIG's 10 of 50), down
+  to the clip's first frame (a window that starts before its clip repeats that frame, and the
+  factor is lowered so that no repeat is read). A model that reads every frame of the window
+  has no past to read: its copies only slow down. Only for positions (``xyz``): interpolating
+  joint rotations channel by channel is not a rotation's interpolation.
 
 Left and right twins are found by name (``lfemur``/``rfemur``, ``LeftArm``/``RightArm``,
 ``L_Hip``/``R_Hip``, ``left_knee``/``right_knee``); the lateral axis is the axis along which the
@@ -27,7 +35,11 @@ import torch
 
 from motionpred.errors import MotionpredError
 
-AUGMENTATIONS = ("reverse", "mirror")
+AUGMENTATIONS = ("reverse", "mirror", "speed")
+# augmentations that need joint positions (data.representation=xyz)
+POSITION_AUGMENTATIONS = ("mirror", "speed")
+# the speed augmentation's factors: slowest and fastest (drawn log-uniformly between)
+SPEED_RANGE = (1 / 1.2, 1.2)
 # name prefixes that mark a side, tried in this order (longest first, so "left" beats "l")
 _SIDES = (("left_", "right_"), ("left", "right"), ("l_", "r_"), ("l", "r"))
 
@@ -108,14 +120,17 @@ class Augmenter:
             raise MotionpredError(f"unknown augmentation {unknown[0]!r}; known: {', '.join(AUGMENTATIONS)}")
         self.reverse = "reverse" in kinds
         self.mirror = "mirror" in kinds
+        self.speed = "speed" in kinds
+        for kind in POSITION_AUGMENTATIONS:
+            if kind in kinds and not positions:
+                raise MotionpredError(f"data.augment: {kind} needs the xyz representation (positions); "
+                                      "joint rotations do not mirror on every skeleton, nor interpolate channel "
+                                      "by channel")
         if self.mirror:
-            if not positions:
-                raise MotionpredError("data.augment: mirror needs the xyz representation (positions); "
-                                      "rotations do not mirror on every skeleton")
             self.mirror_of = Mirror(names, mean_positions)
 
     def __bool__(self) -> bool:
-        return self.reverse or self.mirror
+        return self.reverse or self.mirror or self.speed
 
     def __call__(self, src: torch.Tensor, tgt: torch.Tensor, rng: np.random.Generator
                  ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -124,6 +139,12 @@ class Augmenter:
             return src, tgt
         batch, src_len = src.shape[0], src.shape[1]
         window = torch.cat([src, tgt], dim=1)  # (B, S + T, J, 3)
+        if self.speed:
+            pick = rng.random(batch) < 0.5
+            factors = np.exp(rng.uniform(*np.log(SPEED_RANGE), size=batch))
+            if pick.any():
+                read = window.shape[1] - (0 if self.observed is None else src_len - self.observed)
+                window[pick] = resample(window[pick], factors[pick], read)
         if self.reverse:
             pick = torch.from_numpy(rng.random(batch) < 0.5).to(window.device)
             first = 0 if self.observed is None else src_len - self.observed
@@ -132,3 +153,28 @@ class Augmenter:
             pick = torch.from_numpy(rng.random(batch) < 0.5).to(window.device)
             window[pick] = self.mirror_of(window[pick])  # (b, S + T, J, 3)
         return window[:, :src_len], window[:, src_len:]
+
+
+def resample(window: torch.Tensor, factors: np.ndarray, read: int) -> torch.Tensor:
+    """(B, W, J, 3) windows with their last `read` frames played `factors` (B,) times as fast.
+
+    Frame k of the last `read` becomes the window at time (W - 1) - (read - 1 - k) * factor,
+    linearly interpolated: the last frame stays, a faster copy reaches further back. A window's
+    leading frames equal to its first (a clip's first frame repeated before it starts) are never
+    read between: its factor is lowered to reach at most its last repeat (the clip's real first
+    frame), and never below 1 for that reason. The frames before the last `read` are unchanged."""
+    b, w = window.shape[:2]
+    same = (window == window[:, :1]).flatten(2).all(-1)  # (B, W) frame equals the window's first
+    first_real = same.to(torch.int64).cumprod(1).sum(1).cpu().numpy() - 1  # index of the last leading repeat
+    reach = (w - 1 - first_real) / max(read - 1, 1)  # the fastest factor that stays on real frames
+    factors = np.minimum(factors, np.maximum(reach, 1.0))
+    k = np.arange(read)
+    times = (w - 1) - (read - 1 - k)[None, :] * factors[:, None]  # (B, read), float64
+    lo = np.clip(np.floor(times), 0, w - 1).astype(np.int64)
+    hi = np.minimum(lo + 1, w - 1)
+    weight = torch.from_numpy(times - lo).to(window.dtype).to(window.device)[..., None, None]
+    rows = torch.arange(b, device=window.device)[:, None]
+    lo, hi = torch.from_numpy(lo).to(window.device), torch.from_numpy(hi).to(window.device)
+    out = window.clone()
+    out[:, w - read:] = window[rows, lo] * (1 - weight) + window[rows, hi] * weight
+    return out

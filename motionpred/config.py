@@ -40,7 +40,8 @@ class DataConfig:
     representation: str = "aa"  # aa | rotmat | quat | 6d | xyz (positions of a protocol folder): what the model sees
     train_stride: int = 1  # training windows start every this many frames
     train_fraction: float = 1.0  # random subsample of training windows (the paper used 0.75 for attention)
-    augment: str = ""  # comma-separated: reverse (time), mirror (left-right; xyz only); each on half the windows
+    augment: str = ""  # comma-separated: reverse (time), mirror (left-right; xyz only), speed (x1/1.2..1.2; xyz
+    #                    only); each on half the windows
 
     def augment_kinds(self) -> list[str]:
         return [k.strip() for k in self.augment.split(",") if k.strip()] if isinstance(self.augment, str) else []
@@ -117,9 +118,10 @@ class Config:
         check.number("data.train_fraction", d.train_fraction, above=0, at_most=1)
         for kind in d.augment_kinds():
             check.choice("data.augment", kind, augment.AUGMENTATIONS)
-            if kind == "mirror" and d.representation != representations.POSITIONS:
-                check.fail("data.augment", f"mirror only with data.representation={representations.POSITIONS} "
-                           "(rotations do not mirror on every skeleton)", d.augment)
+            if kind in augment.POSITION_AUGMENTATIONS and d.representation != representations.POSITIONS:
+                check.fail("data.augment", f"{kind} only with data.representation={representations.POSITIONS} "
+                           "(joint rotations do not mirror on every skeleton, nor interpolate channel by channel)",
+                           d.augment)
         _check_model(self.model, check)
         check.choice("loss.base", self.loss.base, losses.BASE_LOSSES)
         check.choice("loss.space", self.loss.space, losses.BASE_SPACES)

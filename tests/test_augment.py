@@ -90,6 +90,75 @@ def test_reverse_of_a_model_reading_its_last_frames_leaves_the_unread_ones():
     torch.testing.assert_close(out[~picks], window[~picks])
 
 
+def _moving(batch: int, frames: int, pad: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Windows of joints moving at constant velocities (B, J, 3); `pad` (B,) leading frames of
+    each that repeat its first real frame, as a window starting before its clip does."""
+    torch.manual_seed(1)
+    start, velocity = 100 * torch.randn(batch, 1, 5, 3, dtype=torch.float64), torch.randn(batch, 1, 5, 3, dtype=torch.float64)
+    t = torch.arange(frames, dtype=torch.float64)[None, :, None, None]
+    if pad is not None:
+        t = (t - torch.from_numpy(pad)[:, None, None, None]).clamp(min=0)
+    return start + t * velocity, velocity
+
+
+def _speeds(out: torch.Tensor, velocity: torch.Tensor, read: int) -> np.ndarray:
+    """Each window's speed factor over its last `read` frames; asserts it is one factor a window."""
+    steps = out[:, -read:].diff(dim=1) / velocity  # (B, read - 1, J, 3): the factor at every step
+    factor = steps.flatten(1)
+    torch.testing.assert_close(factor, factor[:, :1].expand_as(factor))  # constant velocity kept
+    return factor[:, 0].numpy()
+
+
+def test_speed_plays_the_read_frames_faster_or_slower_and_keeps_the_last():
+    """Half the windows of a model reading its last 10 of 30 observed frames + 10 predicted are
+    played at factors in SPEED_RANGE, both faster and slower, from the unread past; the last
+    frame and the unread frames stay; the others are unchanged."""
+    window, velocity = _moving(400, 40)
+    aug = augment.Augmenter(["speed"], positions=True, observed=10)
+    src, tgt = aug(window[:, :30].clone(), window[:, 30:].clone(), np.random.default_rng(4))
+    out = torch.cat([src, tgt], 1)
+    factors = _speeds(out, velocity, 20)
+    picks = ~np.isclose(factors, 1.0)
+    assert 150 < picks.sum() < 250  # half
+    low, high = augment.SPEED_RANGE
+    assert (factors >= low - 1e-9).all() and (factors <= high + 1e-9).all()
+    assert (factors[picks] > 1.1).any() and (factors[picks] < 0.9).any()
+    assert np.log(factors[picks]).mean() == pytest.approx(0.0, abs=0.03)  # as many faster as slower
+    torch.testing.assert_close(out[:, -1], window[:, -1])
+    torch.testing.assert_close(out[:, :20], window[:, :20])
+    torch.testing.assert_close(out[~picks], window[~picks])
+
+
+def test_speed_never_reads_the_repeats_before_a_clip_starts():
+    """Windows starting before their clip (their first frames repeat its first one) are sped up
+    only as far as the clip's first frame: the frames read keep moving at one velocity."""
+    pad = np.arange(0, 40, 2)  # 20 windows, up to 38 repeats of 40 frames
+    window, velocity = _moving(len(pad), 40, pad)
+    aug = augment.Augmenter(["speed"], positions=True, observed=10)
+    for seed in range(5):
+        src, tgt = aug(window[:, :30].clone(), window[:, 30:].clone(), np.random.default_rng(seed))
+        out = torch.cat([src, tgt], 1)
+        read = out[:, -20:]
+        moving = pad <= 20  # the unchanged window reads no repeat: the augmented one may not either
+        factors = _speeds(out[moving], velocity[moving], 20)
+        reach = (39 - pad[moving]) / 19
+        assert (factors <= np.maximum(reach, 1.0) + 1e-9).all()
+        assert torch.equal(read[~moving, -1], window[~moving, -1])
+
+
+def test_speed_of_a_model_reading_every_frame_only_slows_down():
+    window, velocity = _moving(200, 20)
+    aug = augment.Augmenter(["speed"], positions=True)
+    src, tgt = aug(window[:, :10].clone(), window[:, 10:].clone(), np.random.default_rng(0))
+    factors = _speeds(torch.cat([src, tgt], 1), velocity, 20)
+    assert (factors <= 1 + 1e-9).all() and (factors < 0.9).any()
+
+
+def test_speed_needs_positions():
+    with pytest.raises(MotionpredError, match="data.augment: speed needs the xyz representation"):
+        augment.Augmenter(["speed"], positions=False)
+
+
 def test_no_augmentation_returns_the_batch_unchanged():
     _, _, window = _positions()
     aug = augment.Augmenter([], positions=False)
@@ -103,10 +172,13 @@ def test_config_checks_the_augmentations():
     cfg.data.augment = "reverse"
     cfg.validate()
     cfg.data.augment = "reverse,flip"
-    with pytest.raises(MotionpredError, match="data.augment: expected one of reverse, mirror, got 'flip'"):
+    with pytest.raises(MotionpredError, match="data.augment: expected one of reverse, mirror, speed, got 'flip'"):
         cfg.validate()
     cfg.data.augment = "mirror"  # the default representation is axis-angle
     with pytest.raises(MotionpredError, match="data.augment: expected mirror only with data.representation=xyz"):
+        cfg.validate()
+    cfg.data.augment = "reverse,speed"
+    with pytest.raises(MotionpredError, match="data.augment: expected speed only with data.representation=xyz"):
         cfg.validate()
     cfg.data.representation = "xyz"
     cfg.validate()
