@@ -96,9 +96,11 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # hour worse on both), -mirror-b32 is -mirror at batch 32 (LTD and PGBIG: 16; more, noisier steps:
 # a tie with 64 over an hour), -mirror-swa is -mirror with the equal average of the weights over
 # the hour's last 15 % (optim.swa=0.15: the cosine lr's last, nearly flat stretch) validated and
-# saved, -mirror-speed is -mirror with half the windows also played 1/1.2 to 1.2 times as fast
-# (data.augment=speed: mirroring's gain on the test windows came from more varied training
-# motion); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
+# saved (validation then chooses the last epoch; a tie over an hour), -mirror-speed is -mirror with
+# half the windows also played 1/1.2 to 1.2 times as fast (data.augment=speed: mirroring's gain on
+# the test windows came from more varied training motion; over an hour the lowest validation
+# error of the mirroring hours, slightly lower test error, one seed); their hours are in
+# docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
