@@ -442,6 +442,12 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
         num_batches -= 1  # a last global batch too small to give every rank a window is left out
     total_steps = max(1, t.epochs * num_batches)
     budget_s = None if t.max_minutes is None else t.max_minutes * 60.0
+
+    def run_share(clock_s: float) -> float:
+        """The share of the run done at this step, by steps or by the time budget, whichever ends it
+        first: what the cosine lr, teacher forcing and SWA follow."""
+        share = state["step"] / total_steps
+        return max(share, clock_s / budget_s) if budget_s else share
     log.info("%s: %d parameters, %d training windows (%d batches), %d validation windows, loss %s, on %s, %s",
              cfg.model.name, sum(p.numel() for p in model.parameters()), len(train_set), num_batches,
              len(val_set), loss_spec(cfg.loss), device, "bf16 autocast" if bf16 else "float32")
@@ -493,10 +499,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                 src, tgt = augmenter(src, tgt, augment_rng)
                 ratio = 0.0
                 if getattr(model, "teacher_forcing", False) and t.teacher_forcing_until > 0:
-                    share = state["step"] / total_steps
-                    if budget_s:
-                        share = max(share, clock / budget_s)
-                    ratio = max(0.0, 1.0 - share / t.teacher_forcing_until)
+                    ratio = max(0.0, 1.0 - run_share(clock) / t.teacher_forcing_until)
                 recon = early = None
                 if fit_whole:
                     *early, whole = train_predictor.forward_features(src, autocast_bf16=bf16, full=True)
@@ -516,11 +519,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                     break
                 if optimizer is not None:
                     if cfg.optim.schedule == "cosine":
-                        share = state["step"] / total_steps
-                        if budget_s:
-                            share = max(share, clock / budget_s)
+                        lr = cosine_lr(cfg.optim.lr, cfg.optim.min_lr, run_share(clock))
                         for group in optimizer.param_groups:
-                            group["lr"] = cosine_lr(cfg.optim.lr, cfg.optim.min_lr, share)
+                            group["lr"] = lr
                     optimizer.zero_grad(set_to_none=True)
                     if world.distributed:  # DDP averages over ranks: weight by this rank's share of the batch
                         (loss * (src.shape[0] * world.size / global_count)).backward()
@@ -533,13 +534,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
                         scheduler.step()
                     if steps_key == "ema_steps":
                         average.update_parameters(model)
-                    elif steps_key == "swa_steps":
-                        # the share of the run at this step, measured as the cosine lr's
-                        share = state["step"] / total_steps
-                        if budget_s:
-                            share = max(share, clock / budget_s)
-                        if share >= 1.0 - cfg.optim.swa:
-                            average.update_parameters(model)
+                    elif steps_key == "swa_steps" and run_share(clock) >= 1.0 - cfg.optim.swa:
+                        average.update_parameters(model)
                 state["step"] += 1
                 for k, v in parts.items():  # kept on the device: no synchronisation per batch
                     sums[k] = sums.get(k, 0.0) + v.detach() * src.shape[0]
