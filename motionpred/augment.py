@@ -11,7 +11,7 @@ generator (so a seeded run is reproduced, resumed runs included):
   rotation mirrors to another rotation only when the two sides' bone frames are mirror images,
   which the skeletons of the readers do not promise.
 - ``speed``: the window read by the model played faster or slower, by a factor drawn
-  log-uniformly in [1/1.2, 1.2] (`SPEED_RANGE`), resampled by linear interpolation between
+  log-uniformly in [1/m, m] (m = ``data.speed_max``, `SPEED_MAX` by default), resampled by linear interpolation between
   frames and anchored at its last frame, so a faster copy reads further into the window's past:
   the unread frames of a model that reads only its last ones (LTD's and PGBIG's 10 of 50), down
   to the clip's first frame (a window that starts before its clip repeats that frame, and the
@@ -38,8 +38,8 @@ from motionpred.errors import MotionpredError
 AUGMENTATIONS = ("reverse", "mirror", "speed")
 # augmentations that need joint positions (data.representation=xyz)
 POSITION_AUGMENTATIONS = ("mirror", "speed")
-# the speed augmentation's factors: slowest and fastest (drawn log-uniformly between)
-SPEED_RANGE = (1 / 1.2, 1.2)
+# the speed augmentation's fastest factor by default (data.speed_max); the slowest is its inverse
+SPEED_MAX = 1.2
 # name prefixes that mark a side, tried in this order (longest first, so "left" beats "l")
 _SIDES = (("left_", "right_"), ("left", "right"), ("l_", "r_"), ("l", "r"))
 
@@ -111,7 +111,8 @@ class Augmenter:
     """Applies the named augmentations to batches of windows (B, S, J, 3), (B, T, J, 3)."""
 
     def __init__(self, kinds: list[str] | tuple[str, ...], positions: bool, names: list[str] | None = None,
-                 mean_positions: np.ndarray | None = None, observed: int | None = None):
+                 mean_positions: np.ndarray | None = None, observed: int | None = None,
+                 speed_max: float = SPEED_MAX):
         # a model that reads only its last `observed` frames trains on windows of observed + T
         # frames (PreparedData.windows): reversal plays those backwards, not the unread padding
         self.observed = observed
@@ -121,6 +122,9 @@ class Augmenter:
         self.reverse = "reverse" in kinds
         self.mirror = "mirror" in kinds
         self.speed = "speed" in kinds
+        if not (isinstance(speed_max, (int, float)) and 1 < speed_max < float("inf")):
+            raise MotionpredError(f"data.speed_max: expected a finite number > 1, got {speed_max!r}")
+        self.speed_range = (1 / speed_max, float(speed_max))
         for kind in POSITION_AUGMENTATIONS:
             if kind in kinds and not positions:
                 raise MotionpredError(f"data.augment: {kind} needs the xyz representation (positions); "
@@ -141,7 +145,7 @@ class Augmenter:
         window = torch.cat([src, tgt], dim=1)  # (B, S + T, J, 3)
         if self.speed:
             pick = rng.random(batch) < 0.5
-            factors = np.exp(rng.uniform(*np.log(SPEED_RANGE), size=batch))
+            factors = np.exp(rng.uniform(*np.log(self.speed_range), size=batch))
             if pick.any():
                 read = window.shape[1] - (0 if self.observed is None else src_len - self.observed)
                 window[pick] = resample(window[pick], factors[pick], read)

@@ -22,6 +22,7 @@ from typing import Any, Mapping, Sequence
 import torch
 
 from motionpred import augment, kinematics, losses, models, representations
+from motionpred.augment import SPEED_MAX
 from motionpred.errors import MotionpredError
 
 OPTIMIZERS = ("adam", "adamw", "sgd", "noam")
@@ -40,8 +41,9 @@ class DataConfig:
     representation: str = "aa"  # aa | rotmat | quat | 6d | xyz (positions of a protocol folder): what the model sees
     train_stride: int = 1  # training windows start every this many frames
     train_fraction: float = 1.0  # random subsample of training windows (the paper used 0.75 for attention)
-    augment: str = ""  # comma-separated: reverse (time), mirror (left-right; xyz only), speed (x1/1.2..1.2; xyz
+    augment: str = ""  # comma-separated: reverse (time), mirror (left-right; xyz only), speed (x1/m..m; xyz
     #                    only); each on half the windows
+    speed_max: float = SPEED_MAX  # m: the speed augmentation's fastest factor, its slowest 1/m
 
     def augment_kinds(self) -> list[str]:
         return [k.strip() for k in self.augment.split(",") if k.strip()] if isinstance(self.augment, str) else []
@@ -116,6 +118,7 @@ class Config:
         check.choice("data.representation", d.representation, tuple(representations.JOINT_DIM))
         check.integer("data.train_stride", d.train_stride, at_least=1)
         check.number("data.train_fraction", d.train_fraction, above=0, at_most=1)
+        check.number("data.speed_max", d.speed_max, above=1)
         for kind in d.augment_kinds():
             check.choice("data.augment", kind, augment.AUGMENTATIONS)
             if kind in augment.POSITION_AUGMENTATIONS and d.representation != representations.POSITIONS:

@@ -370,7 +370,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     joint_names = [data.skeleton.names[j] for j in data.xyz_joints] if positions else None
     augmenter = Augmenter(cfg.data.augment_kinds(), positions, names=joint_names,
                           mean_positions=normalizer.mean.reshape(-1, 3).cpu().numpy() if positions else None,
-                          observed=observed if observed < data.src_len else None)
+                          observed=observed if observed < data.src_len else None, speed_max=cfg.data.speed_max)
     if len(val_set) == 0:
         log.warning("no validation windows: best.pt follows the training loss")
 

@@ -109,20 +109,22 @@ def _speeds(out: torch.Tensor, velocity: torch.Tensor, read: int) -> np.ndarray:
     return factor[:, 0].numpy()
 
 
-def test_speed_plays_the_read_frames_faster_or_slower_and_keeps_the_last():
+@pytest.mark.parametrize("speed_max", [augment.SPEED_MAX, 1.5])
+def test_speed_plays_the_read_frames_faster_or_slower_and_keeps_the_last(speed_max):
     """Half the windows of a model reading its last 10 of 30 observed frames + 10 predicted are
-    played at factors in SPEED_RANGE, both faster and slower, from the unread past; the last
-    frame and the unread frames stay; the others are unchanged."""
+    played at factors in [1/speed_max, speed_max], both faster and slower and reaching near both
+    ends, from the unread past; the last frame and the unread frames stay; the others are
+    unchanged."""
     window, velocity = _moving(400, 40)
-    aug = augment.Augmenter(["speed"], positions=True, observed=10)
+    aug = augment.Augmenter(["speed"], positions=True, observed=10, speed_max=speed_max)
     src, tgt = aug(window[:, :30].clone(), window[:, 30:].clone(), np.random.default_rng(4))
     out = torch.cat([src, tgt], 1)
     factors = _speeds(out, velocity, 20)
     picks = ~np.isclose(factors, 1.0)
     assert 150 < picks.sum() < 250  # half
-    low, high = augment.SPEED_RANGE
-    assert (factors >= low - 1e-9).all() and (factors <= high + 1e-9).all()
-    assert (factors[picks] > 1.1).any() and (factors[picks] < 0.9).any()
+    assert (factors >= 1 / speed_max - 1e-9).all() and (factors <= speed_max + 1e-9).all()
+    near = speed_max ** 0.9  # the top and bottom tenth of the log range are drawn
+    assert (factors[picks] > near).any() and (factors[picks] < 1 / near).any()
     assert np.log(factors[picks]).mean() == pytest.approx(0.0, abs=0.03)  # as many faster as slower
     torch.testing.assert_close(out[:, -1], window[:, -1])
     torch.testing.assert_close(out[:, :20], window[:, :20])
@@ -154,9 +156,11 @@ def test_speed_of_a_model_reading_every_frame_only_slows_down():
     assert (factors <= 1 + 1e-9).all() and (factors < 0.9).any()
 
 
-def test_speed_needs_positions():
+def test_speed_needs_positions_and_a_fastest_factor_above_one():
     with pytest.raises(MotionpredError, match="data.augment: speed needs the xyz representation"):
         augment.Augmenter(["speed"], positions=False)
+    with pytest.raises(MotionpredError, match="data.speed_max: expected a finite number > 1, got 1"):
+        augment.Augmenter(["speed"], positions=True, speed_max=1)
 
 
 def test_no_augmentation_returns_the_batch_unchanged():
@@ -182,3 +186,6 @@ def test_config_checks_the_augmentations():
         cfg.validate()
     cfg.data.representation = "xyz"
     cfg.validate()
+    cfg.data.speed_max = 0.8
+    with pytest.raises(MotionpredError, match="data.speed_max: expected a finite number > 1, got 0.8"):
+        cfg.validate()
