@@ -99,7 +99,8 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # saved (validation then chooses the last epoch; a tie over an hour), -mirror-speed is -mirror with
 # half the windows also played 1/1.2 to 1.2 times as fast (data.augment=speed: mirroring's gain on
 # the test windows came from more varied training motion; over an hour the lowest validation
-# error of the mirroring hours, slightly lower test error, one seed); their hours are in
+# error of the mirroring hours, slightly lower test error; a second seed agreed on the test
+# windows), -mirror-speed14 that with factors 1/1.4 to 1.4 (data.speed_max); their hours are in
 # docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
