@@ -273,6 +273,47 @@ def summary(result: dict) -> list[str]:
             "trains a bf16 recipe in float32, with fewer epochs in the same minutes.", ""]
 
 
+def row_validation(model: dict) -> float | None:
+    """A row's validation error on the scored actions' mean, the number its checkpoint was chosen by:
+    recorded for the predictor it scores (rows since 2026-12-23), or, for an earlier row of the
+    validation-chosen checkpoint chosen on that mean, the run's best; None for an earlier last epoch
+    or a run chosen on another number (an angle model's MAE)."""
+    if model.get("validation_error") is not None:
+        return model["validation_error"]
+    t = model["train"]
+    if model["checkpoint"] == "best" and t.get("selected_on") == "scored_mean":
+        return t["best_validation"]["scored_mean"]
+    return None
+
+
+def chosen_on_validation(result: dict) -> list[str]:
+    """Which row validation chooses: of the rows validated on the same windows, the lowest
+    validation error, with the next two beside it (one line per set of validation windows)."""
+    groups: dict[str, list[tuple[float, str, dict]]] = {}
+    for name, model in result["models"].items():
+        error = row_validation(model)
+        if error is not None and model.get("comparison"):
+            groups.setdefault(model.get("validation", result["validation"]), []).append((error, name, model))
+    lines = []
+    for windows, rows in groups.items():
+        rows.sort(key=lambda r: r[0])
+        error, name, model = rows[0]
+        cmp = model["comparison"]
+        met = sum(v["met"] for r in cmp["per_action"].values() for v in r.values())
+        total = sum(len(r) for r in cmp["per_action"].values())
+        nxt = "; ".join(f"`{n}` {e:.2f}" for e, n, _ in rows[1:3])
+        lines.append(f"- Validation windows: {windows}. Lowest validation error of {len(rows)} rows: `{name}`, "
+                     f"{error:.2f} mm" + (f" (next: {nxt})" if nxt else "")
+                     + f"; at or below {cmp['method']} in {met} of {total} cells.")
+    if not lines:
+        return []
+    return ["## Chosen on validation", "",
+            "The row a user who never looks at test windows would pick: of the rows validated on the same windows "
+            "(by the mean over the scored actions, each row with the predictor it scores), the one with the lowest "
+            "validation error. Seeds of one recipe differ too: docs/benchmarks.md gives their spread.", "",
+            *lines, ""]
+
+
 def validation_rule(model: dict) -> str:
     """The rule that held out a row's validation windows (rows before it was recorded: the tail)."""
     return model.get("validation_rule", "tail")
@@ -338,6 +379,7 @@ def markdown(result: dict) -> str:
              "The reference CMU scripts define no validation split. "
              + " ".join(f"{p.method}: {p.checkpoint}." for p in proto.published if p.checkpoint), ""]
     lines += summary(result)
+    lines += chosen_on_validation(result)
     for name, model in result["models"].items():
         cmp = model.get("comparison")
         rep = model["report"]

@@ -171,3 +171,38 @@ def test_a_row_of_another_seed_names_its_seed_and_is_kept_with_it():
     standard.keep_rows(later, mixed, recipes=[])
     assert later["models"][key]["seed"] == other
     assert {m["seed"] for k, m in later["models"].items() if k != key} == {result["seed"]}
+
+
+def test_the_report_names_the_row_validation_chooses_within_each_set_of_validation_windows():
+    """`## Chosen on validation`: of the rows validated on the same windows, the one with the lowest
+    validation error; lowering another row's error moves the choice, and a row validated on other
+    windows (the file rule) never competes with the tail's rows."""
+    result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+
+    def candidates(res: dict, rule: str) -> list[tuple[float, str]]:
+        return sorted((standard.row_validation(m), k) for k, m in res["models"].items()
+                      if standard.validation_rule(m) == rule and m.get("comparison")
+                      and standard.row_validation(m) is not None)
+
+    def chosen(res: dict, rule: str) -> str:
+        lines = standard.chosen_on_validation(res)
+        windows = next(m["validation"] for m in res["models"].values() if standard.validation_rule(m) == rule)
+        return next(line for line in lines if line.startswith(f"- Validation windows: {windows}."))
+
+    tail, files = candidates(result, "tail"), candidates(result, "file")
+    assert len(tail) > 3 and files
+    error, name = tail[0]
+    assert f"`{name}`, {error:.2f} mm (next: `{tail[1][1]}` {tail[1][0]:.2f}" in chosen(result, "tail")
+    assert f"of {len(tail)} rows" in chosen(result, "tail")
+    assert "## Chosen on validation" in (ROOT / "docs" / "standard.md").read_text(encoding="utf-8")
+
+    other = tail[-1][1]
+    altered = json.loads(json.dumps(result))
+    altered["models"][other]["validation_error"] = error - 1
+    altered["models"][files[-1][1]]["validation_error"] = 0.0  # other windows: lower, yet not the tail's
+    assert f"`{other}`, {error - 1:.2f} mm (next: `{name}`" in chosen(altered, "tail")
+    assert f"`{files[-1][1]}`, 0.00 mm" in chosen(altered, "file")
+    # an earlier row's last epoch recorded no validation error of its own: not a candidate
+    old_last = next(m for m in result["models"].values()
+                    if m["checkpoint"] == "last" and m.get("validation_error") is None)
+    assert standard.row_validation(old_last) is None
