@@ -27,7 +27,8 @@ named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`
 into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier row of the same
 recipe and rule. ``--mirror-average`` also scores each checkpoint of a position recipe with its
 predictions averaged over each window and its mirror image (``evaluate --mirror-average``), in
-rows named ``(mirror-averaged)``; every position row records the validation error of the
+rows named ``(mirror-averaged)``, as is always done for a recipe trained on mirrored windows
+(``data.augment=mirror``); every position row records the validation error of the
 predictor it scores, so that the averaging, too, is chosen on validation windows.
 """
 
@@ -139,6 +140,14 @@ def recipe_config(name: str, data: Path, minutes: float, seed: int, threads: int
 
 def _positions(recipe: str) -> bool:
     return RECIPES[recipe].get("data", {}).get("representation") == representations.POSITIONS
+
+
+def averagings(recipe: str, mirror_average: bool) -> tuple[bool, ...]:
+    """How each checkpoint of `recipe` is scored: plain, and mirror-averaged too where asked
+    (`--mirror-average`) or where the recipe trains on mirrored windows (the averaging it was made
+    for; its validation error then says whether to use it)."""
+    mirrored = "mirror" in Config.from_dict(RECIPES[recipe], validate=False).data.augment_kinds()
+    return (False, True) if mirror_average or mirrored else (False,)
 
 
 def validation_error(predictor: Predictor, data: PreparedData) -> float | None:
@@ -484,7 +493,8 @@ def main() -> int:
     parser.add_argument("--checkpoints", default="best,last",
                         help="which checkpoints of each run to score: best (validation-chosen), last, or both")
     parser.add_argument("--mirror-average", action="store_true",
-                        help="also score each checkpoint of a position recipe mirror-averaged")
+                        help="also score each checkpoint of a position recipe mirror-averaged (a recipe "
+                        "trained on mirrored windows always is)")
     parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
     parser.add_argument("--json", type=Path, default=Path("docs/standard.json"))
     parser.add_argument("--keep", type=Path, metavar="JSON",
@@ -558,7 +568,7 @@ def main() -> int:
         run = args.work / (f"{name}-seed{args.seed}" if rule == "tail" else f"{name}-validation-{rule}-seed{args.seed}")
         trained = train_recipe(name, cfg, run, args.reuse)
         for checkpoint in checkpoints:
-            for averaged in (False, True) if args.mirror_average else (False,):
+            for averaged in averagings(name, args.mirror_average):
                 predictor = Predictor.from_checkpoint(run / f"{checkpoint}.pt", mirror_average=averaged)
                 trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
                 key = row_name(name, rule, checkpoint, averaged)

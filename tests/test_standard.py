@@ -206,3 +206,10 @@ def test_the_report_names_the_row_validation_chooses_within_each_set_of_validati
     old_last = next(m for m in result["models"].values()
                     if m["checkpoint"] == "last" and m.get("validation_error") is None)
     assert standard.row_validation(old_last) is None
+
+
+def test_a_recipe_trained_on_mirrored_windows_is_always_scored_mirror_averaged_too():
+    assert standard.averagings("gcn-xyz-skip-stages-mirror-speed", False) == (False, True)
+    assert standard.averagings("gcn-xyz-skip-stages", False) == (False,)
+    assert standard.averagings("gcn-xyz-skip-stages", True) == (False, True)
+    assert standard.averagings("gcn-xyz-skip-stages-reverse", False) == (False,)  # reversal is not mirroring
