@@ -1,6 +1,6 @@
 """The field's standard benchmark: motionpred's models on cmu-li, beside the published rows.
 
-    python benchmarks/standard.py                       # prepare, train every recipe (60 min each), score, report
+    python benchmarks/standard.py                       # prepare, train the default recipes (60 min each), score, report
     python benchmarks/standard.py --minutes 5 --recipes mlp-xyz --out /tmp/std.md --json /tmp/std.json
 
 Steps, each with the library's own commands (what a user would run):
@@ -101,14 +101,16 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # half the windows also played 1/1.2 to 1.2 times as fast (data.augment=speed: mirroring's gain on
 # the test windows came from more varied training motion; over an hour the lowest validation
 # error of the mirroring hours, slightly lower test error; a second seed agreed on the test
-# windows), -mirror-speed14 that with factors 1/1.4 to 1.4 (data.speed_max); their hours are in
-# docs/benchmarks.md, "The GCN on cmu-li".
+# windows: mirror-averaged, the report's lowest validation error, so it runs first by default),
+# -mirror-speed14 that with factors 1/1.4 to 1.4 (data.speed_max: higher validation error, a tie
+# on the test windows); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 RECIPES: dict[str, dict] = {path.stem: json.loads(path.read_text(encoding="utf-8"))
                             for path in sorted(CONFIGS.glob("*.json"))}
-DEFAULT_RECIPES = ("gcn-xyz-skip-stages", "gcn-xyz-skip", "gcn-xyz", "mlp-xyz", "mlp-aa")
+DEFAULT_RECIPES = ("gcn-xyz-skip-stages-mirror-speed", "gcn-xyz-skip-stages", "gcn-xyz-skip", "gcn-xyz", "mlp-xyz",
+                   "mlp-aa")
 
 
 def progress(message: str) -> None:
