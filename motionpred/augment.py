@@ -11,10 +11,10 @@ generator (so a seeded run is reproduced, resumed runs included):
   rotation mirrors to another rotation only when the two sides' bone frames are mirror images,
   which the skeletons of the readers do not promise.
 - ``speed``: the window read by the model played faster or slower, by a factor drawn
-  log-uniformly in [1/m, m] (m = ``data.speed_max``, `SPEED_MAX` by default), resampled by linear interpolation between
-  frames and anchored at its last frame, so a faster copy reads further into the window's past:
-  the unread frames of a model that reads only its last ones (LTD's and PGBIG's 10 of 50), down
-  to the clip's first frame (a window that starts before its clip repeats that frame, and the
+  log-uniformly in [1/m, m] (m = ``data.speed_max``, `SPEED_MAX` by default), resampled by
+  linear interpolation between frames and anchored at its last frame, so a faster copy reads
+  further into the window's past: the unread frames of a model that reads only its last ones
+  (LTD's and PGBIG's 10 of 50), down to the clip's first frame (a window that starts before its clip repeats that frame, and the
   factor is lowered so that no repeat is read). A model that reads every frame of the window
   has no past to read: its copies only slow down. Only for positions (``xyz``): interpolating
   joint rotations channel by channel is not a rotation's interpolation.
