@@ -103,7 +103,10 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # error of the mirroring hours, slightly lower test error; a second seed agreed on the test
 # windows: mirror-averaged, the report's lowest validation error, so it runs first by default),
 # -mirror-speed14 that with factors 1/1.4 to 1.4 (data.speed_max: higher validation error, a tie
-# on the test windows); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
+# on the test windows), -mirror-speed-ramp3 -mirror-speed with the last predicted frame weighed 3
+# times the first in the position loss (loss.ramp: the report's validation-chosen row was below
+# PGBIG at 80-400 ms and above at 560-1000 ms); their hours are in docs/benchmarks.md, "The GCN on
+# cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

@@ -130,6 +130,7 @@ class Config:
         check.choice("loss.space", self.loss.space, losses.BASE_SPACES)
         check.number("loss.observed", self.loss.observed, at_least=0)
         check.number("loss.stages", self.loss.stages, at_least=0)
+        check.number("loss.ramp", self.loss.ramp, above=0)
         _check_model_outputs(self.model, self.loss, check)
         if self.loss.space == "zscore" and self.loss.base not in ("mse", "l1", "smooth_l1"):
             check.fail("loss.space", "values for the geodesic and mpjpe losses (zscore is for mse, l1, smooth_l1)",

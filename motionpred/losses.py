@@ -8,7 +8,8 @@ output, as the paper's code), ``geodesic`` (mean rotation angle between predicte
 rotations, Gui et al. 2018) and ``mpjpe``. Two base options fit more than the prediction, for a
 model that outputs it (the gcn): ``observed=W`` its reconstruction of the observed frames it
 reads (LTD, PGBIG), ``stages=W`` the outputs of its early stages against PGBIG's smoothed
-targets (`smoothed`).
+targets (`smoothed`). ``ramp=R`` weighs the predicted frames on a line from the first to the
+last, the last R times the first (`frame_weights`).
 
 Kinematic terms act on the predicted axis-angle in radians, with statistics of the training split
 in the same units (the paper's code compared normalised outputs with radian statistics; this
@@ -93,6 +94,13 @@ class LossConfig:
     # `stages`), on the whole trajectory (observed frames and prediction) against PGBIG's smoothed
     # target: stage s of S - 1 against the truth smoothed S - s times (`smoothed`); PGBIG: 1
     stages: float = 0.0
+    # weight of the last predicted frame in the base loss on the prediction relative to the first,
+    # the frames between on a line, scaled to a mean of 1 (1: every frame alike, as every published
+    # recipe); above 1 trades accuracy at the first frames for the last ones
+    ramp: float = 1.0
+
+
+_BASE_NUMBERS = ("observed", "stages", "ramp")  # the base's numeric options, beside space
 
 
 def parse_loss(spec: str) -> LossConfig:
@@ -108,16 +116,17 @@ def parse_loss(spec: str) -> LossConfig:
     cfg = LossConfig(base=base)
     for item in filter(None, (a.strip() for a in base_args.split(","))):
         key, eq, value = (x.strip() for x in item.partition("="))
-        if key not in ("space", "observed", "stages") or not eq:
-            raise MotionpredError(f"base loss {base!r}: expected space=values, space=zscore, observed=WEIGHT "
-                                  f"or stages=WEIGHT, got {item!r}")
-        if key in ("observed", "stages"):
+        if key not in ("space",) + _BASE_NUMBERS or not eq:
+            raise MotionpredError(f"base loss {base!r}: expected space=values, space=zscore, observed=WEIGHT, "
+                                  f"stages=WEIGHT or ramp=RATIO, got {item!r}")
+        if key in _BASE_NUMBERS:
             try:
                 weight = float(value)
             except ValueError:
                 raise MotionpredError(f"base loss {base!r}: {key} must be a number, got {value!r}") from None
-            if not weight >= 0:
-                raise MotionpredError(f"base loss {base!r}: {key} must be >= 0, got {value!r}")
+            if not (weight > 0 if key == "ramp" else weight >= 0) or not np.isfinite(weight):
+                raise MotionpredError(f"base loss {base!r}: {key} must be {'> 0' if key == 'ramp' else '>= 0'}, "
+                                      f"got {value!r}")
             setattr(cfg, key, weight)
             continue
         if value not in BASE_SPACES:
@@ -169,10 +178,18 @@ def smoothed(trajectory: torch.Tensor, observed: int) -> torch.Tensor:
     return torch.cat([trajectory[:, :observed], future.cumsum(dim=1) / counts[:, None]], dim=1)
 
 
+def frame_weights(frames: int, ramp: float) -> torch.Tensor:
+    """(frames,) weights on a line from the first frame's to the last's, `ramp` times the first,
+    scaled to a mean of 1 (so the loss keeps its scale and units)."""
+    weights = torch.linspace(1.0, ramp, frames) if frames > 1 else torch.ones(1)
+    return weights / weights.mean()
+
+
 def loss_spec(cfg: LossConfig) -> str:
     """The spec string of a LossConfig (its inverse), showing only non-default keys."""
     args = ([] if cfg.space == "values" else [f"space={cfg.space}"]) + \
-        [f"{key}={_fmt(float(getattr(cfg, key)))}" for key in ("observed", "stages") if getattr(cfg, key)]
+        [f"{key}={_fmt(float(getattr(cfg, key)))}" for key in _BASE_NUMBERS
+         if getattr(cfg, key) != getattr(LossConfig, key)]
     out = [f"{cfg.base}:{','.join(args)}" if args else cfg.base]
     default = TermConfig()
     for name in TERMS:
@@ -296,10 +313,14 @@ class MotionLoss(torch.nn.Module):
     def _buf(self, name: str, term: TermConfig, quantity: str, what: str) -> torch.Tensor:
         return getattr(self, f"{name}_{term.kin}_{quantity}_{what}")
 
-    def base_loss(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor) -> torch.Tensor:
+    def base_loss(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor, ramp: float = 1.0) -> torch.Tensor:
+        """The base loss of (B, T, D) values; each frame weighted by `frame_weights` when ramp != 1."""
         base = self.cfg.base
         if self.inv_scale is not None:  # z-scores: (x - mean) / std, whose differences are these
             pred_feats, tgt_feats = pred_feats * self.inv_scale, tgt_feats * self.inv_scale
+        if ramp != 1.0:
+            per_frame = self._elementwise(pred_feats, tgt_feats).flatten(2).mean(dim=(0, 2))  # (T,)
+            return (per_frame * frame_weights(per_frame.shape[0], ramp).to(per_frame)).mean()
         if base == "mse":
             return F.mse_loss(pred_feats, tgt_feats)
         if base == "l1":
@@ -308,9 +329,19 @@ class MotionLoss(torch.nn.Module):
             return F.smooth_l1_loss(pred_feats, tgt_feats)
         if base == "mpjpe":
             return _joint_distance(pred_feats, tgt_feats)
+        return self._elementwise(pred_feats, tgt_feats).mean()
+
+    def _elementwise(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor) -> torch.Tensor:
+        """The base loss before its mean: (B, T, ...) per value, joint or rotation."""
+        base = self.cfg.base
+        if base in ("mse", "l1", "smooth_l1"):
+            reduce = {"mse": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}[base]
+            return reduce(pred_feats, tgt_feats, reduction="none")
+        if base == "mpjpe":
+            return (pred_feats - tgt_feats).reshape(pred_feats.shape[:-1] + (-1, 3)).norm(dim=-1)
         pred_r = representations.decode_rotmat(pred_feats, self.representation, self.num_joints)
         tgt_r = representations.decode_rotmat(tgt_feats, self.representation, self.num_joints)
-        return rotations.geodesic_angle(pred_r, tgt_r).mean()
+        return rotations.geodesic_angle(pred_r, tgt_r)
 
     def forward(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor, src_feats: torch.Tensor,
                 recon_feats: torch.Tensor | None = None, stage_feats: list[torch.Tensor] | None = None,
@@ -320,7 +351,7 @@ class MotionLoss(torch.nn.Module):
         weight ``cfg.observed``; stage_feats: the whole trajectories (B, N + T, D) of its early
         stages, first to last, fitted with weight ``cfg.stages`` (each given exactly when its
         weight is not 0)."""
-        parts = {self.cfg.base: self.base_loss(pred_feats, tgt_feats)}
+        parts = {self.cfg.base: self.base_loss(pred_feats, tgt_feats, self.cfg.ramp)}
         if recon_feats is not None:
             parts["observed"] = self.cfg.observed * self.base_loss(
                 recon_feats, src_feats[:, src_feats.shape[1] - recon_feats.shape[1]:])

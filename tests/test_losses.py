@@ -40,10 +40,35 @@ def test_parse_and_round_trip():
 @pytest.mark.parametrize("spec, message", [
     ("mae", "unknown base loss 'mae'.*mse, l1"), ("mse+outliers:vel=1", "unknown loss term 'outliers'"),
     ("mse+outlier:speed=1", "unknown key 'speed'"), ("mse+outlier:vel=abc", "bad value 'abc'"),
-    ("mse+outlier:kin=euler", "kin must be"), ("", "empty loss spec")])
+    ("mse+outlier:kin=euler", "kin must be"), ("", "empty loss spec"),
+    ("mpjpe:ramp=0", "ramp must be > 0, got '0'"), ("mpjpe:ramp=nan", "ramp must be > 0"),
+    ("mpjpe:stages=-1", "stages must be >= 0")])
 def test_parse_errors(spec, message):
     with pytest.raises(MotionpredError, match=message):
         parse_loss(spec)
+
+
+@pytest.mark.parametrize("base", ["mse", "l1", "smooth_l1", "mpjpe", "geodesic"])
+def test_the_ramp_weighs_the_predicted_frames_on_a_line_from_first_to_last(base):
+    """ramp=R: frame t of T weighted 1 + (R - 1) t / (T - 1), scaled to mean 1; R = 1 is the plain
+    base loss; an error in the last frame alone costs R times the same error in the first."""
+    gen = torch.Generator().manual_seed(3)
+    pred, tgt = (0.3 * torch.randn(2, 6, J * 3, generator=gen, dtype=torch.float64) for _ in range(2))
+    plain = make_loss(base)
+    ramped = make_loss(f"{base}:ramp=4")
+    assert ramped.cfg.ramp == 4.0 and parse_loss(losses.loss_spec(ramped.cfg)) == ramped.cfg
+    assert losses.loss_spec(plain.cfg) == base  # the default stays out of the spec
+    weights = losses.frame_weights(6, 4.0)
+    torch.testing.assert_close(weights, torch.tensor([1.0, 1.6, 2.2, 2.8, 3.4, 4.0]) / 2.5)
+    per_frame = torch.stack([plain.base_loss(pred[:, t:t + 1], tgt[:, t:t + 1]) for t in range(6)])
+    torch.testing.assert_close(plain(pred, tgt, pred[:, :2])[0], per_frame.mean())
+    torch.testing.assert_close(ramped(pred, tgt, pred[:, :2])[0], (per_frame * weights.double()).mean())
+    still = tgt[:, :1].repeat(1, 6, 1)  # every frame alike, so the same change is the same error
+    first, last = still.clone(), still.clone()
+    first[:, 0] += 0.2
+    last[:, -1] += 0.2
+    cost = lambda p: float(ramped(p, still, still[:, :2])[0])  # noqa: E731
+    assert cost(last) == pytest.approx(4 * cost(first)) and cost(first) > 0
 
 
 def smooth_motion(batch: int = 3, frames: int = 30, scale: float = 0.01) -> torch.Tensor:
