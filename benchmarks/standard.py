@@ -105,8 +105,8 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # -mirror-speed14 that with factors 1/1.4 to 1.4 (data.speed_max: higher validation error, a tie
 # on the test windows), -mirror-speed-ramp3 -mirror-speed with the last predicted frame weighed 3
 # times the first in the position loss (loss.ramp: the report's validation-chosen row was below
-# PGBIG at 80-400 ms and above at 560-1000 ms); their hours are in docs/benchmarks.md, "The GCN on
-# cmu-li".
+# PGBIG at 80-400 ms and above at 560-1000 ms; over an hour worse at every horizon, the last ones
+# included); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
