@@ -96,7 +96,7 @@ class LossConfig:
     stages: float = 0.0
     # weight of the last predicted frame in the base loss on the prediction relative to the first,
     # the frames between on a line, scaled to a mean of 1 (1: every frame alike, as every published
-    # recipe); above 1 trades accuracy at the first frames for the last ones
+    # recipe); above 1 weighs the last frames more (3 on the cmu-li recipe: worse at every horizon)
     ramp: float = 1.0
 
 
