@@ -14,10 +14,11 @@ generator (so a seeded run is reproduced, resumed runs included):
   log-uniformly in [1/m, m] (m = ``data.speed_max``, `SPEED_MAX` by default), resampled by
   linear interpolation between frames and anchored at its last frame, so a faster copy reads
   further into the window's past: the unread frames of a model that reads only its last ones
-  (LTD's and PGBIG's 10 of 50), down to the clip's first frame (a window that starts before its clip repeats that frame, and the
-  factor is lowered so that no repeat is read). A model that reads every frame of the window
-  has no past to read: its copies only slow down. Only for positions (``xyz``): interpolating
-  joint rotations channel by channel is not a rotation's interpolation.
+  (LTD's and PGBIG's 10 of 50), down to the clip's first frame (a window that starts before its
+  clip repeats that frame, and the factor is lowered so that no repeat is read). A model that
+  reads every frame of the window has no past to read: its copies only slow down. Only for
+  positions (``xyz``): interpolating joint rotations channel by channel is not a rotation's
+  interpolation.
 
 Left and right twins are found by name (``lfemur``/``rfemur``, ``LeftArm``/``RightArm``,
 ``L_Hip``/``R_Hip``, ``left_knee``/``right_knee``); the lateral axis is the axis along which the
