@@ -247,9 +247,9 @@ def _position_term(term: TermConfig, name: str) -> TermConfig:
     return replace(term, kin=kinematics.POSITION_KINEMATICS)
 
 
-def _joint_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Mean Euclidean distance per 3-value joint: (..., J*3) pairs -> scalar."""
-    return (a - b).reshape(a.shape[:-1] + (-1, 3)).norm(dim=-1).mean()
+def _joint_distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Euclidean distance per 3-value joint: (..., J*3) pairs -> (..., J)."""
+    return (a - b).reshape(a.shape[:-1] + (-1, 3)).norm(dim=-1)
 
 
 class MotionLoss(torch.nn.Module):
@@ -328,7 +328,7 @@ class MotionLoss(torch.nn.Module):
         if base == "smooth_l1":
             return F.smooth_l1_loss(pred_feats, tgt_feats)
         if base == "mpjpe":
-            return _joint_distance(pred_feats, tgt_feats)
+            return _joint_distances(pred_feats, tgt_feats).mean()
         return self._elementwise(pred_feats, tgt_feats).mean()
 
     def _elementwise(self, pred_feats: torch.Tensor, tgt_feats: torch.Tensor) -> torch.Tensor:
@@ -338,7 +338,7 @@ class MotionLoss(torch.nn.Module):
             reduce = {"mse": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}[base]
             return reduce(pred_feats, tgt_feats, reduction="none")
         if base == "mpjpe":
-            return (pred_feats - tgt_feats).reshape(pred_feats.shape[:-1] + (-1, 3)).norm(dim=-1)
+            return _joint_distances(pred_feats, tgt_feats)
         pred_r = representations.decode_rotmat(pred_feats, self.representation, self.num_joints)
         tgt_r = representations.decode_rotmat(tgt_feats, self.representation, self.num_joints)
         return rotations.geodesic_angle(pred_r, tgt_r)
