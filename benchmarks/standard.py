@@ -101,19 +101,23 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # half the windows also played 1/1.2 to 1.2 times as fast (data.augment=speed: mirroring's gain on
 # the test windows came from more varied training motion; over an hour the lowest validation
 # error of the mirroring hours, slightly lower test error; a second seed agreed on the test
-# windows: mirror-averaged, the report's lowest validation error, so it runs first by default),
+# windows: mirror-averaged, the report's lowest validation error until -mirror-speed14-drop0),
 # -mirror-speed14 that with factors 1/1.4 to 1.4 (data.speed_max: higher validation error, a tie
 # on the test windows), -mirror-speed-ramp3 -mirror-speed with the last predicted frame weighed 3
 # times the first in the position loss (loss.ramp: the report's validation-chosen row was below
 # PGBIG at 80-400 ms and above at 560-1000 ms; over an hour worse at every horizon, the last ones
-# included); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
+# included), -mirror-speed-drop0 -mirror-speed without dropout (the augmentations as the only
+# regulariser, a faster step: more steps in the hour; lower at the short horizons, a tie on
+# validation), -mirror-speed14-drop0 that with factors 1/1.4 to 1.4 (the lowest validation error
+# of every hour, mirror-averaged, and the nearest row to PGBIG: one seed; it runs first by
+# default); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 RECIPES: dict[str, dict] = {path.stem: json.loads(path.read_text(encoding="utf-8"))
                             for path in sorted(CONFIGS.glob("*.json"))}
-DEFAULT_RECIPES = ("gcn-xyz-skip-stages-mirror-speed", "gcn-xyz-skip-stages", "gcn-xyz-skip", "gcn-xyz", "mlp-xyz",
-                   "mlp-aa")
+DEFAULT_RECIPES = ("gcn-xyz-skip-stages-mirror-speed14-drop0", "gcn-xyz-skip-stages-mirror-speed", "gcn-xyz-skip-stages",
+                   "gcn-xyz-skip", "gcn-xyz", "mlp-xyz", "mlp-aa")
 
 
 def progress(message: str) -> None:
