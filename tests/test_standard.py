@@ -159,7 +159,9 @@ def test_a_mirror_averaged_row_is_named_and_says_what_it_scored():
 def test_a_row_of_another_seed_names_its_seed_and_is_kept_with_it():
     result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
     result["models"] = {k: dict(m, seed=result["seed"]) for k, m in result["models"].items()}  # one seed
-    assert "seed " not in "\n".join(standard.summary(result))  # said once, in the header
+    # said once, in the header: no row's `trained` column names it (a row's name may: "(seed 2)")
+    rows = [line for line in standard.summary(result) if line.startswith("| ") and line.count("|") > 3]
+    assert rows and not any("seed " in line.rstrip(" |").rsplit("|", 1)[-1] for line in rows)
     assert f"Seed {result['seed']};" in standard.markdown(result)
     key, other = next(iter(result["models"])), result["seed"] + 1  # a seed that differs from the report's
     mixed = dict(result, models={**result["models"], key: dict(result["models"][key], seed=other)})
