@@ -112,14 +112,15 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # of every hour, mirror-averaged, in both its seeds, which tie on validation and differ on the
 # test windows at 1000 ms; seed 1 the nearest row to PGBIG; it runs first by default),
 # -mirror-speed16-drop0 that with factors 1/1.6 to 1.6 (higher validation error than either seed
-# of 1.4's; on the test windows between the two); their hours are in docs/benchmarks.md, "The GCN on cmu-li".
+# of 1.4's; on the test windows between the two); their hours are in docs/benchmarks.md, "The GCN
+# on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 RECIPES: dict[str, dict] = {path.stem: json.loads(path.read_text(encoding="utf-8"))
                             for path in sorted(CONFIGS.glob("*.json"))}
-DEFAULT_RECIPES = ("gcn-xyz-skip-stages-mirror-speed14-drop0", "gcn-xyz-skip-stages-mirror-speed", "gcn-xyz-skip-stages",
-                   "gcn-xyz-skip", "gcn-xyz", "mlp-xyz", "mlp-aa")
+DEFAULT_RECIPES = ("gcn-xyz-skip-stages-mirror-speed14-drop0", "gcn-xyz-skip-stages-mirror-speed",
+                   "gcn-xyz-skip-stages", "gcn-xyz-skip", "gcn-xyz", "mlp-xyz", "mlp-aa")
 
 
 def progress(message: str) -> None:
