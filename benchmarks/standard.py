@@ -109,11 +109,11 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # included), -mirror-speed-drop0 -mirror-speed without dropout (the augmentations as the only
 # regulariser, a faster step: more steps in the hour; lower at the short horizons, a tie on
 # validation), -mirror-speed14-drop0 that with factors 1/1.4 to 1.4 (the lowest validation error
-# of every hour, mirror-averaged, in its seeds 1 and 2; over four seeds below PGBIG at 80-400 ms
-# and above at 1000 ms, and validation does not rank its seeds as the test windows do; it runs
-# first by default), -mirror-speed16-drop0 that with factors 1/1.6 to 1.6 (inside 1.4's four
-# seeds on validation and on the test windows); their hours are in docs/benchmarks.md, "The GCN
-# on cmu-li".
+# of every hour, mirror-averaged, in its seeds 1 and 2; the mean of four seeds is below PGBIG at
+# 80-400 ms and above at 1000 ms, and validation does not rank its seeds as the test windows do;
+# it runs first by default), -mirror-speed16-drop0 that with factors 1/1.6 to 1.6 (inside 1.4's
+# four seeds on validation and on the test windows); their hours are in docs/benchmarks.md, "The
+# GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
