@@ -44,6 +44,10 @@ class DataConfig:
     augment: str = ""  # comma-separated: reverse (time), mirror (left-right; xyz only), speed (x1/m..m; xyz
     #                    only); each on half the windows
     speed_max: float = SPEED_MAX  # m: the speed augmentation's fastest factor, its slowest 1/m
+    # a: each epoch draws its windows with replacement, a window weighted 1 / (its action's training
+    # windows)^a: 1 = every action equally often, as the per-action mean of the tables weighs them;
+    # 0 = every window once, in a random order
+    balance: float = 0.0
 
     def augment_kinds(self) -> list[str]:
         return [k.strip() for k in self.augment.split(",") if k.strip()] if isinstance(self.augment, str) else []
@@ -119,6 +123,7 @@ class Config:
         check.integer("data.train_stride", d.train_stride, at_least=1)
         check.number("data.train_fraction", d.train_fraction, above=0, at_most=1)
         check.number("data.speed_max", d.speed_max, above=1)
+        check.number("data.balance", d.balance, at_least=0, at_most=1)
         for kind in d.augment_kinds():
             check.choice("data.augment", kind, augment.AUGMENTATIONS)
             if kind in augment.POSITION_AUGMENTATIONS and d.representation != representations.POSITIONS:

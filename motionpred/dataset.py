@@ -1491,6 +1491,27 @@ class WindowDataset(torch.utils.data.Dataset):
         self.__init__(state["root"], state["split"], source=state["source"], windows=state["index"])
 
 
+def action_weights(actions: Sequence[str], balance: float) -> np.ndarray | None:
+    """Each window's probability of being drawn, 1 / (windows of its action)^balance normalised;
+    None for balance 0 (every window once an epoch). With balance 1 every action is drawn equally
+    often: the tables average their errors over actions, not windows, and on cmu-li the five scored
+    actions hold under a third of the training windows (docs/benchmarks.md, "Balancing the
+    actions")."""
+    if balance == 0:
+        return None
+    _, inverse, counts = np.unique([str(a) for a in actions], return_inverse=True, return_counts=True)  # None: one group
+    weights = counts[inverse].astype(np.float64) ** -balance
+    return weights / weights.sum()
+
+
+def epoch_order(windows: int, seed: int, epoch: int, weights: np.ndarray | None = None) -> np.ndarray:
+    """The training windows of one epoch, in order: a permutation of all of them, or with
+    `weights` (`action_weights`) as many drawn with replacement by those probabilities. It depends
+    only on (seed, epoch), so a resumed run sees the same order."""
+    rng = np.random.default_rng([seed, epoch])
+    return rng.permutation(windows) if weights is None else rng.choice(windows, size=windows, p=weights)
+
+
 class EpochBatches(torch.utils.data.Dataset):
     """The batches of one epoch, for a DataLoader with ``batch_size=None`` (its workers gather the
     next batches from the memory map while the model trains on this one).

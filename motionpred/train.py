@@ -48,7 +48,7 @@ from motionpred._io import (LOCK_NAME, TEMPORARY_NAME, atomic_path, atomic_write
                            make_parent_folder, remove_stale_temporaries)
 from motionpred.checkpoint import load_checkpoint, save_checkpoint
 from motionpred.config import OPTIMIZERS, Config, check_device
-from motionpred.dataset import EpochBatches, PreparedData, WindowDataset
+from motionpred.dataset import EpochBatches, PreparedData, WindowDataset, action_weights, epoch_order
 from motionpred.errors import MotionpredError
 from motionpred.evaluate import (default_horizons, mae_summary, mpjpe_summary, run_model, scored_actions,
                                  zero_velocity_predictor)
@@ -365,6 +365,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
         train_set.index = train_set.index[np.sort(keep)]
     if len(train_set) == 0:
         raise MotionpredError(f"{data.root}: no training windows of {observed + data.tgt_len} frames")
+    weights = action_weights(train_set.actions(), cfg.data.balance)  # None: every window once an epoch
     val_set = WindowDataset(data, "validation", source=source)
     # a position model's joints by name: mirroring finds the left-right twins by them
     joint_names = [data.skeleton.names[j] for j in data.xyz_joints] if positions else None
@@ -451,6 +452,9 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
     log.info("%s: %d parameters, %d training windows (%d batches), %d validation windows, loss %s, on %s, %s",
              cfg.model.name, sum(p.numel() for p in model.parameters()), len(train_set), num_batches,
              len(val_set), loss_spec(cfg.loss), device, "bf16 autocast" if bf16 else "float32")
+    if weights is not None:
+        log.info("each epoch draws %d windows with replacement, balance %g over %d actions",
+                 len(train_set), cfg.data.balance, len(set(map(str, train_set.actions()))))
 
     def checkpoint_state() -> dict:
         return {"config": cfg.to_dict(),
@@ -479,8 +483,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
         while state["epoch"] < t.epochs:
             epoch = state["epoch"] + 1
             model.train()
-            # the permutation depends only on (seed, epoch): a resumed run sees the same order
-            order = np.random.default_rng([t.seed, epoch]).permutation(len(train_set))
+            order = epoch_order(len(train_set), t.seed, epoch, weights)
             augment_rng = np.random.default_rng([t.seed, epoch, 1])  # likewise the augmentation draws
             sums, count, seen = {}, 0, 0
             epoch_start = time.perf_counter()

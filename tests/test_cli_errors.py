@@ -92,6 +92,7 @@ TRAIN_CASES = [
     (["--set", "optim.ema=1"], "config optim.ema: expected a number in [0, 1), got 1.0"),
     (["--set", "optim.swa=1.5"], "config optim.swa: expected a number in [0, 1], got 1.5"),
     (["--set", "data.speed_max=1"], "config data.speed_max: expected a finite number > 1, got 1"),
+    (["--set", "data.balance=2"], "config data.balance: expected a number in [0, 1], got 2"),
     (["--set", "loss.ramp=0"], "config loss.ramp: expected a finite number > 0, got 0"),
     (["--set", "optim.swa=0.1", "--set", "optim.ema=0.99"],
      "config optim.swa: expected 0 with optim.ema (one average of the weights at a time), got 0.1"),

@@ -289,3 +289,26 @@ def test_the_rest_frame_is_dropped_and_can_be_kept(cmu_expmap_dir, tmp_path):
 def test_is_rest_frame(first, second, rest):
     assert ds.is_rest_frame(np.stack([first, second, second])) is rest
     assert ds.is_rest_frame(first[None]) is False  # one frame: nothing to compare with
+
+
+def test_balanced_epochs_draw_every_action_equally_often():
+    """balance 1: each action's share of an epoch's draws is 1 / actions whatever its windows;
+    balance 0 is a permutation; balance 0.5 lies between; the order depends on (seed, epoch) only."""
+    actions = ["big"] * 900 + ["mid"] * 90 + ["small"] * 10
+    assert ds.action_weights(actions, 0.0) is None
+    plain = ds.epoch_order(len(actions), 3, 1)
+    assert sorted(plain) == list(range(len(actions)))
+    weights = ds.action_weights(actions, 1.0)
+    assert weights.sum() == pytest.approx(1.0)
+    labels = np.asarray(actions)
+    for name in ("big", "mid", "small"):
+        assert weights[labels == name].sum() == pytest.approx(1 / 3)
+    draws = np.concatenate([ds.epoch_order(len(actions), 3, epoch, weights) for epoch in range(1, 41)])
+    shares = {name: np.mean(labels[draws] == name) for name in ("big", "mid", "small")}
+    assert all(abs(share - 1 / 3) < 0.02 for share in shares.values()), shares  # 40,000 draws
+    half = ds.action_weights(actions, 0.5)
+    roots = {name: np.sqrt(np.sum(labels == name)) for name in ("big", "mid", "small")}  # shares as n^(1 - a)
+    for name, root in roots.items():
+        assert half[labels == name].sum() == pytest.approx(root / sum(roots.values()))
+    assert np.array_equal(ds.epoch_order(len(actions), 3, 2, weights), ds.epoch_order(len(actions), 3, 2, weights))
+    assert not np.array_equal(ds.epoch_order(len(actions), 3, 2, weights), ds.epoch_order(len(actions), 3, 3, weights))

@@ -475,3 +475,20 @@ def test_swa_saves_the_equal_average_of_the_weights_over_the_runs_last_share(tin
     for k in averaged["state_dict"]:
         assert torch.equal(resumed["state_dict"][k], averaged["state_dict"][k]), k
     assert resumed["swa_steps"] == 2
+
+
+def test_balanced_training_is_seeded_and_resumable(tiny_prepared, tmp_path):
+    """data.balance changes the windows an epoch draws, the same seed repeats them, and a resumed
+    run draws what an uninterrupted one does."""
+    def balanced(epochs: int) -> Config:
+        cfg = config(tiny_prepared, "mlp", epochs=epochs)
+        cfg.data.balance = 1.0
+        return cfg
+
+    train(balanced(2), tmp_path / "a", progress=False)
+    train(balanced(1), tmp_path / "part", progress=False)
+    train(balanced(2), tmp_path / "part", resume=True, progress=False)
+    train(config(tiny_prepared, "mlp", epochs=2), tmp_path / "plain", progress=False)
+    a, part, plain = (records(tmp_path / n) for n in ("a", "part", "plain"))
+    assert a[1]["train_loss"] == part[1]["train_loss"] and a[1]["val_mae"] == part[1]["val_mae"]
+    assert a[0]["train_loss"] != plain[0]["train_loss"]
