@@ -1491,15 +1491,16 @@ class WindowDataset(torch.utils.data.Dataset):
         self.__init__(state["root"], state["split"], source=state["source"], windows=state["index"])
 
 
-def action_weights(actions: Sequence[str], balance: float) -> np.ndarray | None:
-    """Each window's probability of being drawn, 1 / (windows of its action)^balance normalised;
-    None for balance 0 (every window once an epoch). With balance 1 every action is drawn equally
+def action_weights(actions: Sequence[str | None], balance: float) -> np.ndarray | None:
+    """Each window's probability of being drawn, 1 / (windows of its action)^balance normalised
+    (windows without an action form one group); None for balance 0 (every window once an epoch),
+    shaped (N,) for N windows otherwise. With balance 1 every action is drawn equally
     often: the tables average their errors over actions, not windows, and on cmu-li the five scored
     actions hold under a third of the training windows (docs/benchmarks.md, "Balancing the
     actions")."""
     if balance == 0:
         return None
-    _, inverse, counts = np.unique([str(a) for a in actions], return_inverse=True, return_counts=True)  # None: one group
+    _, inverse, counts = np.unique([str(a) for a in actions], return_inverse=True, return_counts=True)
     weights = counts[inverse].astype(np.float64) ** -balance
     return weights / weights.sum()
 
