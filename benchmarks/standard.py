@@ -25,7 +25,8 @@ naming the date, commit and CPU it was trained on);
 docs/standard.md is that rendering). Each row records its validation rule: a row of the file rule is
 named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
 into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier row of the same
-recipe and rule. ``--mirror-average`` also scores each checkpoint of a position recipe with its
+recipe, rule and seed: another seed's rows stand beside the earlier ones, named ``RECIPE (seed N)``
+when the earlier report holds the recipe at another seed, in the report's order after them. ``--mirror-average`` also scores each checkpoint of a position recipe with its
 predictions averaged over each window and its mirror image (``evaluate --mirror-average``), in
 rows named ``(mirror-averaged)``, as is always done for a recipe trained on mirrored windows
 (``data.augment=mirror``); every position row records the validation error of the
@@ -343,9 +344,19 @@ def validation_rule(model: dict) -> str:
     return model.get("validation_rule", "tail")
 
 
-def row_name(recipe: str, rule: str, checkpoint: str, mirror_averaged: bool = False) -> str:
-    return (recipe + ("" if rule == "tail" else f" (validation: {rule})")
+def row_name(recipe: str, rule: str, checkpoint: str, mirror_averaged: bool = False, seed: str = "") -> str:
+    """`seed`: the " (seed N)" of a row whose recipe the report holds at another seed (seed_label)."""
+    return (recipe + seed + ("" if rule == "tail" else f" (validation: {rule})")
             + ("" if checkpoint == "best" else " (last epoch)") + (" (mirror-averaged)" if mirror_averaged else ""))
+
+
+def seed_label(earlier: dict | None, recipe: str, rule: str, seed: int) -> str:
+    """How the rows of `recipe` trained now with `seed` are named beside an earlier report's: plainly
+    when the report holds the recipe (under `rule`) at this seed first, or not at all; else
+    " (seed N)", so that another seed's rows stand beside the first's instead of replacing them."""
+    first = next((row_seed(earlier, m) for m in earlier["models"].values()
+                  if m["recipe_name"] == recipe and validation_rule(m) == rule), seed) if earlier else seed
+    return "" if first == seed else f" (seed {seed})"
 
 
 def _kept(result: dict, model: dict) -> bool:
@@ -354,18 +365,33 @@ def _kept(result: dict, model: dict) -> bool:
 
 
 def keep_rows(result: dict, earlier: dict, recipes: list[str], rule: str = "tail") -> None:
-    """Add to `result` the rows of an earlier report whose recipe is not run now under `rule`, each
-    with the date, commit and machine it was trained and scored on (a row already kept once keeps
-    its own) and its validation windows."""
+    """Add to `result` the rows of an earlier report that are not run now (another recipe, another
+    validation rule or another seed), each with the date, commit and machine it was trained and
+    scored on (a row already kept once keeps its own) and its validation windows. The earlier
+    report's order stays: a row run again takes its old place, a new row goes after the last row of
+    its recipe (first when the recipe is new)."""
+    ran = {(m["recipe_name"], row_seed(result, m)) for m in result["models"].values()}
+    kept: dict[str, dict] = {}
     for key, model in earlier["models"].items():
-        if model["recipe_name"] in recipes and validation_rule(model) == rule:
+        seed = row_seed(earlier, model)
+        if key in result["models"] or (model["recipe_name"] in recipes and validation_rule(model) == rule
+                                       and (model["recipe_name"], seed) in ran):
             continue
         model = dict(model)
         model.setdefault("scored", {"date": earlier["date"], "git": earlier["git"], "machine": earlier["machine"]})
         model.setdefault("validation", earlier["validation"])
-        model.setdefault("seed", earlier["seed"])
-        result["models"][key] = model
+        model["seed"] = seed
+        kept[key] = model
         result["minutes"].setdefault(model["recipe_name"], earlier["minutes"][model["recipe_name"]])
+    last_of = {m["recipe_name"]: i for i, m in enumerate(earlier["models"].values())}  # its last row's place
+    new = {k: m for k, m in result["models"].items() if k not in earlier["models"]}
+    order = [k for k, m in new.items() if m["recipe_name"] not in last_of]
+    for i, key in enumerate(earlier["models"]):
+        if key in kept or key in result["models"]:
+            order.append(key)
+        order += [k for k, m in new.items() if last_of.get(m["recipe_name"]) == i]
+    rows = {**kept, **result["models"]}
+    result["models"] = {k: rows[k] for k in order}
 
 
 def markdown(result: dict) -> str:
@@ -586,7 +612,7 @@ def main() -> int:
             for averaged in averagings(name, args.mirror_average):
                 predictor = Predictor.from_checkpoint(run / f"{checkpoint}.pt", mirror_average=averaged)
                 trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
-                key = row_name(name, rule, checkpoint, averaged)
+                key = row_name(name, rule, checkpoint, averaged, seed_label(earlier, name, rule, args.seed))
                 progress(f"{key}: evaluate --protocol {PROTOCOL}")
                 start = time.perf_counter()
                 report = evaluate_protocol(predictor, data)

@@ -365,7 +365,8 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
         train_set.index = train_set.index[np.sort(keep)]
     if len(train_set) == 0:
         raise MotionpredError(f"{data.root}: no training windows of {observed + data.tgt_len} frames")
-    weights = action_weights(train_set.actions(), cfg.data.balance)  # None: every window once an epoch
+    window_actions = train_set.actions()
+    weights = action_weights(window_actions, cfg.data.balance)  # None: every window once an epoch
     val_set = WindowDataset(data, "validation", source=source)
     # a position model's joints by name: mirroring finds the left-right twins by them
     joint_names = [data.skeleton.names[j] for j in data.xyz_joints] if positions else None
@@ -454,7 +455,7 @@ def _train(cfg: Config, run: Path, resume: bool, progress: bool,
              len(val_set), loss_spec(cfg.loss), device, "bf16 autocast" if bf16 else "float32")
     if weights is not None:
         log.info("each epoch draws %d windows with replacement, balance %g over %d actions",
-                 len(train_set), cfg.data.balance, len(set(map(str, train_set.actions()))))
+                 len(train_set), cfg.data.balance, len(set(map(str, window_actions))))
 
     def checkpoint_state() -> dict:
         return {"config": cfg.to_dict(),

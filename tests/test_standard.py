@@ -104,7 +104,10 @@ def test_rows_of_another_validation_rule_stand_beside_the_same_recipe(tmp_path):
         first, validation_rule="file", validation=file_text,
         scored={"date": now["date"], "git": now["git"], "machine": now["machine"]})}
     standard.keep_rows(now, earlier, [run], "file")
-    assert list(now["models"]) == [f"{run} (validation: file)", *earlier["models"]]
+    before = [k for k in earlier["models"] if earlier["models"][k]["recipe_name"] == run][-1]
+    at = list(earlier["models"]).index(before) + 1  # after the recipe's last row
+    assert list(now["models"]) == [*list(earlier["models"])[:at], f"{run} (validation: file)",
+                                   *list(earlier["models"])[at:]]
     assert all(m["validation"] == earlier["models"][k].get("validation", earlier["validation"])
                for k, m in now["models"].items() if k in earlier["models"])
     text = standard.markdown(now)
@@ -173,6 +176,45 @@ def test_a_row_of_another_seed_names_its_seed_and_is_kept_with_it():
     standard.keep_rows(later, mixed, recipes=[])
     assert later["models"][key]["seed"] == other
     assert {m["seed"] for k, m in later["models"].items() if k != key} == {result["seed"]}
+
+
+def test_another_seed_of_a_recipe_stands_beside_its_earlier_seeds_and_the_same_seed_replaces_its_rows():
+    """`--keep` with a recipe run at another seed: the earlier seeds' rows stay, the new ones are
+    named `(seed N)` and follow the recipe's last row; the recipe's first seed run again replaces
+    its own rows in place and leaves the other seeds' alone."""
+    earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    recipe = "gcn-xyz-skip-stages-mirror-speed14-drop0-balance"
+    first = {k: m for k, m in earlier["models"].items() if m["recipe_name"] == recipe}
+    seeds = sorted({standard.row_seed(earlier, m) for m in first.values()})
+    assert seeds[0] == standard.row_seed(earlier, next(iter(first.values()))) and len(seeds) > 1
+    seed = seeds[-1] + 1
+    label = standard.seed_label(earlier, recipe, "tail", seed)
+    assert label == f" (seed {seed})" and standard.seed_label(earlier, recipe, "tail", seeds[0]) == ""
+    assert standard.seed_label(earlier, recipe, "file", seed) == ""  # no row of that rule yet
+    assert standard.seed_label(None, recipe, "tail", seed) == ""
+    fresh = {standard.row_name(recipe, "tail", c, a, label): dict(next(iter(first.values())), seed=seed,
+                                                                  scored={"git": "f" * 40})
+             for c in ("best", "last") for a in (False, True)}
+    assert f"{recipe} (seed {seed}) (last epoch) (mirror-averaged)" in fresh
+    now = dict(earlier, git="f" * 40, minutes={recipe: 60.0}, models=dict(fresh))
+    standard.keep_rows(now, earlier, [recipe], "tail")
+    names = list(earlier["models"])
+    at = max(names.index(k) for k in first) + 1
+    assert list(now["models"]) == [*names[:at], *fresh, *names[at:]]
+    assert all(now["models"][k]["seed"] == standard.row_seed(earlier, m) for k, m in earlier["models"].items())
+    # the first seed again: its own rows are replaced where they stood, every other seed's kept
+    again = {k: dict(m, seed=seeds[0], scored={"git": "e" * 40}) for k, m in first.items()
+             if standard.row_seed(earlier, m) == seeds[0]}
+    later = dict(now, git="e" * 40, minutes={recipe: 60.0}, models=dict(again))
+    standard.keep_rows(later, now, [recipe], "tail")
+    assert list(later["models"]) == list(now["models"])
+    assert {k for k, m in later["models"].items() if m["scored"]["git"] == "e" * 40} == set(again)
+    assert all(later["models"][k]["scored"] == now["models"][k]["scored"] for k in now["models"] if k not in again)
+    # a recipe the report has never held goes first, as before
+    other = dict(now, models={"a-new-recipe": dict(next(iter(first.values())), recipe_name="a-new-recipe")},
+                 minutes={"a-new-recipe": 1.0})
+    standard.keep_rows(other, now, ["a-new-recipe"], "tail")
+    assert list(other["models"]) == ["a-new-recipe", *now["models"]]
 
 
 def test_the_report_names_the_row_validation_chooses_within_each_set_of_validation_windows():
