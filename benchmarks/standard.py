@@ -115,9 +115,11 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # it runs first by default), -mirror-speed16-drop0 that with factors 1/1.6 to 1.6 (inside 1.4's
 # four seeds on validation and on the test windows), -mirror-speed14-drop0-balance -mirror-speed14-drop0
 # drawing every action equally often (data.balance=1: the tables average over actions, and the
-# scored ones hold 30 % of the training windows; in two seeds lower on the test windows at every
-# horizon than 1.4's four-seed mean, higher on validation than its same seeds); their hours are in
-# docs/benchmarks.md, "The GCN on cmu-li".
+# scored ones hold 30 % of the training windows; in three seeds lower on the test windows at every
+# horizon than 1.4's four-seed mean, inside its seeds on validation), -mirror-speed14-drop0-balance05
+# drawing actions by the square root of their windows (data.balance=0.5: its seed 1 is below
+# PGBIG's five-action mean at every horizon, one seed that validation does not choose); their
+# hours are in docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
