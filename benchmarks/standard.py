@@ -24,13 +24,14 @@ naming the date, commit and CPU it was trained on);
 ``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
 docs/standard.md is that rendering). Each row records its validation rule: a row of the file rule is
 named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
-into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier row of the same
-recipe, rule and seed: another seed's rows stand beside the earlier ones, named ``RECIPE (seed N)``
-when the earlier report holds the recipe at another seed, in the report's order after them. ``--mirror-average`` also scores each checkpoint of a position recipe with its
-predictions averaged over each window and its mirror image (``evaluate --mirror-average``), in
-rows named ``(mirror-averaged)``, as is always done for a recipe trained on mirrored windows
-(``data.augment=mirror``); every position row records the validation error of the
-predictor it scores, so that the averaging, too, is chosen on validation windows.
+into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier rows of the
+same recipe, rule and seed: another seed's rows stand beside the earlier ones, after them, named
+``RECIPE (seed N)`` when the earlier report holds the recipe at another seed first.
+``--mirror-average`` also scores each checkpoint of a position recipe with its predictions
+averaged over each window and its mirror image (``evaluate --mirror-average``), in rows named
+``(mirror-averaged)``, as is always done for a recipe trained on mirrored windows
+(``data.augment=mirror``); every position row records the validation error of the predictor it
+scores, so that the averaging, too, is chosen on validation windows.
 """
 
 from __future__ import annotations
