@@ -343,6 +343,91 @@ def chosen_on_validation(result: dict) -> list[str]:
             *lines, ""]
 
 
+def recipe_seeds(result: dict) -> dict[tuple, list[tuple[int, str, dict]]]:
+    """The report's rows grouped by what a seed does not change: recipe (name and settings),
+    validation rule, checkpoint and averaging; {group: [(seed, row name, row)]}, the groups in the
+    report's order, each group's rows by seed. Only rows compared with the published table."""
+    groups: dict[tuple, list[tuple[int, str, dict]]] = {}
+    for name, model in result["models"].items():
+        if model.get("comparison"):
+            key = (model["recipe_name"], json.dumps(model["recipe"], sort_keys=True), validation_rule(model),
+                   model["checkpoint"], bool(model.get("mirror_averaged")))
+            groups.setdefault(key, []).append((row_seed(result, model), name, model))
+    return {k: sorted(v, key=lambda r: r[0]) for k, v in groups.items()}
+
+
+def seed_statistics(rows: list[tuple[int, str, dict]]) -> dict:
+    """Over one recipe's seeds: per action set of the comparison ("mean of the six", "mean of the
+    trained five") and horizon, the mean, the sample standard deviation (n - 1) and the published
+    value, with `met` when the mean is at or below it; and the mean validation error (None unless
+    every row has one)."""
+    first = rows[0][2]["comparison"]
+    out = {"seeds": [s for s, _, _ in rows], "labels_ms": first["labels_ms"], "means": {}}
+    for title, published in first["means"].items():
+        out["means"][title] = {}
+        for lab in first["labels_ms"]:
+            values = np.array([m["comparison"]["means"][title][lab]["ours"] for _, _, m in rows])
+            mean, theirs = float(values.mean()), published[lab]["published"]
+            out["means"][title][lab] = {"mean": mean, "sd": float(values.std(ddof=1)), "published": theirs,
+                                        "met": mean <= theirs}
+    errors = [row_validation(m) for _, _, m in rows]
+    out["validation"] = float(np.mean(errors)) if all(e is not None for e in errors) else None
+    return out
+
+
+def over_seeds(result: dict) -> list[str]:
+    """`## Recipes over seeds`: each recipe scored at more than one seed as the mean and standard
+    deviation over its seeds, per action set and horizon, beside the published row; and the recipe
+    that the mean validation error chooses. A row is one seed, and on cmu-li one recipe's seeds
+    spread by more than the gaps between the best recipes (docs/benchmarks.md): a claim about a
+    recipe rests on these."""
+    grouped = {k: v for k, v in recipe_seeds(result).items() if len(v) > 1}
+    stats = {k: seed_statistics(v) for k, v in grouped.items()}
+    if not stats:
+        return []
+    method = next(m["comparison"]["method"] for m in result["models"].values() if m.get("comparison"))
+
+    def label(key: tuple) -> str:
+        recipe, _, rule, checkpoint, averaged = key
+        return row_name(recipe, rule, checkpoint, averaged)
+
+    lines = ["## Recipes over seeds", "",
+             "Each row of the tables above is one seed of one recipe. For every recipe scored at more than one "
+             "seed (the same checkpoint rule and averaging in every seed): the mean ± standard deviation (n − 1) over its seeds of the mean over "
+             f"actions, and at how many horizons that mean is at or below {method}'s. `validation` is the mean "
+             "over the seeds of the validation error that chose each checkpoint.", ""]
+    first = next(iter(stats.values()))
+    for title in first["means"]:
+        labels = first["labels_ms"]
+        lines += [f"### 3d-all, {title} (mm)", "",
+                  "| recipe | seeds | validation | " + " | ".join(f"{lab} ms" for lab in labels)
+                  + f" | horizons at or below {method} |", "|---|---|---|" + "---|" * (len(labels) + 1)]
+        for key, s in stats.items():
+            m = s["means"][title]
+            lines.append(f"| {label(key)} | {', '.join(map(str, s['seeds']))} | "
+                         + ("" if s["validation"] is None else f"{s['validation']:.2f}") + " | "
+                         + " | ".join(f"{_cell(m[lab]['mean'])} ± {_cell(m[lab]['sd'])}" for lab in labels)
+                         + f" | {sum(m[lab]['met'] for lab in labels)} of {len(labels)} |")
+        lines += [f"| {method} | | | " + " | ".join(_cell(first["means"][title][lab]["published"]) for lab in labels)
+                  + " | |", ""]
+    groups: dict[str, list[tuple[float, tuple]]] = {}
+    for key, s in stats.items():
+        if s["validation"] is not None:
+            windows = grouped[key][0][2].get("validation", result["validation"])
+            groups.setdefault(windows, []).append((s["validation"], key))
+    for windows, candidates in groups.items():
+        candidates.sort(key=lambda c: c[0])
+        error, key = candidates[0]
+        met = {title: sum(v["met"] for v in m.values()) for title, m in stats[key]["means"].items()}
+        horizons = len(first["labels_ms"])
+        lines.append(f"- Chosen on validation, by recipe (validation windows: {windows}): of {len(candidates)} "
+                     f"recipes and ways of scoring them, `{label(key)}`, mean validation error {error:.2f} mm over "
+                     f"seeds {', '.join(map(str, stats[key]['seeds']))}; its mean is at or below {method}'s at "
+                     + "; ".join(f"{n} of {horizons} horizons on the {title}" for title, n in met.items()) + ".")
+    lines.append("")
+    return lines
+
+
 def validation_rule(model: dict) -> str:
     """The rule that held out a row's validation windows (rows before it was recorded: the tail)."""
     return model.get("validation_rule", "tail")
@@ -434,6 +519,7 @@ def markdown(result: dict) -> str:
              + " ".join(f"{p.method}: {p.checkpoint}." for p in proto.published if p.checkpoint), ""]
     lines += summary(result)
     lines += chosen_on_validation(result)
+    lines += over_seeds(result)
     for name, model in result["models"].items():
         cmp = model.get("comparison")
         rep = model["report"]

@@ -257,3 +257,56 @@ def test_a_recipe_trained_on_mirrored_windows_is_always_scored_mirror_averaged_t
     assert standard.averagings("gcn-xyz-skip-stages", False) == (False,)
     assert standard.averagings("gcn-xyz-skip-stages", True) == (False, True)
     assert standard.averagings("gcn-xyz-skip-stages-reverse", False) == (False,)  # reversal is not mirroring
+
+
+def test_recipes_over_seeds_are_the_mean_and_spread_of_their_seeds_rows():
+    """`## Recipes over seeds`: a recipe's seeds, and only its own (same settings, validation rule,
+    checkpoint and averaging), give the mean and the sample standard deviation of their rows; a
+    horizon is met when the mean is at or below the published value; a recipe at one seed has no
+    row; the recipe chosen on validation is the one with the lowest mean validation error."""
+    import numpy as np
+
+    result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    groups = standard.recipe_seeds(result)
+    several = {k: v for k, v in groups.items() if len(v) > 1}
+    assert several and any(len(v) == 1 for v in groups.values())
+    for key, rows in several.items():
+        recipe, _, rule, checkpoint, averaged = key
+        assert {(m["recipe_name"], standard.validation_rule(m), m["checkpoint"], bool(m.get("mirror_averaged")))
+                for _, _, m in rows} == {(recipe, rule, checkpoint, averaged)}
+        assert len({s for s, _, _ in rows}) == len(rows)  # one row per seed
+    key, rows = next(iter(several.items()))
+    stats = standard.seed_statistics(rows)
+    five = [m["comparison"]["means"]["mean of the trained five"]["1000"]["ours"] for _, _, m in rows]
+    cell = stats["means"]["mean of the trained five"]["1000"]
+    assert cell["mean"] == np.mean(five) and abs(cell["sd"] - np.std(five, ddof=1)) < 1e-12
+    assert cell["met"] == (cell["mean"] <= cell["published"])
+    assert stats["validation"] == np.mean([standard.row_validation(m) for _, _, m in rows])
+    text = "\n".join(standard.over_seeds(result))
+    single = next(k for k, v in groups.items() if len(v) == 1)
+    assert f"| {standard.row_name(single[0], single[2], single[3], single[4])} |" not in text
+    assert f"| {standard.row_name(key[0], key[2], key[3], key[4])} | {', '.join(str(s) for s, _, _ in rows)} |" in text
+    assert f"{cell['mean']:.2f} ± {cell['sd']:.2f}" in text
+
+    # lowering one seed's errors below the published row moves the mean and what it meets
+    altered = json.loads(json.dumps(result))
+    for _, name, _ in rows:
+        for lab, value in altered["models"][name]["comparison"]["means"]["mean of the trained five"].items():
+            value["ours"] = value["published"] - 1.0
+    moved = standard.seed_statistics(standard.recipe_seeds(altered)[key])["means"]["mean of the trained five"]
+    assert all(v["met"] and abs(v["mean"] - (v["published"] - 1.0)) < 1e-9 for v in moved.values())
+    # the lowest mean validation error chooses the recipe; a seed without one leaves its recipe out
+    name_of = {k: standard.row_name(k[0], k[2], k[3], k[4]) for k in several}
+    chosen = min((standard.seed_statistics(v)["validation"], k) for k, v in several.items()
+                 if standard.seed_statistics(v)["validation"] is not None)[1]
+    assert f"recipes and ways of scoring them, `{name_of[chosen]}`" in text
+    other = next(k for k in several if k != chosen)
+    for _, name, _ in several[other]:
+        altered["models"][name]["validation_error"] = 1.0
+    assert f"`{name_of[other]}`, mean validation error 1.00 mm" in "\n".join(standard.over_seeds(altered))
+    unvalidated = altered["models"][several[other][0][1]]
+    unvalidated["validation_error"] = None  # and chosen on another number: row_validation gives None
+    unvalidated["train"] = dict(unvalidated["train"], selected_on="mean")
+    assert standard.row_validation(unvalidated) is None
+    assert f"`{name_of[other]}`, mean" not in "\n".join(standard.over_seeds(altered))
+    assert "## Recipes over seeds" in (ROOT / "docs" / "standard.md").read_text(encoding="utf-8")
