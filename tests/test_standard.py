@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
@@ -264,8 +266,6 @@ def test_recipes_over_seeds_are_the_mean_and_spread_of_their_seeds_rows():
     checkpoint and averaging), give the mean and the sample standard deviation of their rows; a
     horizon is met when the mean is at or below the published value; a recipe at one seed has no
     row; the recipe chosen on validation is the one with the lowest mean validation error."""
-    import numpy as np
-
     result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
     groups = standard.recipe_seeds(result)
     several = {k: v for k, v in groups.items() if len(v) > 1}
