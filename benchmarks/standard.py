@@ -395,7 +395,8 @@ def over_seeds(result: dict) -> list[str]:
              "Each row of the tables above is one seed of one recipe. For every recipe scored at more than one "
              "seed (the same checkpoint rule and averaging in every seed): the mean ± standard deviation (n − 1) over its seeds of the mean over "
              f"actions, and at how many horizons that mean is at or below {method}'s. `validation` is the mean "
-             "over the seeds of the validation error that chose each checkpoint.", ""]
+             "over the seeds of each row's validation error (of the predictor it scores: what chooses the "
+             "checkpoint of a validation-chosen row).", ""]
     first = next(iter(stats.values()))
     for title in first["means"]:
         labels = first["labels_ms"]
