@@ -146,9 +146,11 @@ def git_commit() -> str | None:
 def machine() -> dict:
     # the model name alone does not tell two CPUs apart ("AMD EPYC" with AVX-512 and with AVX2 only);
     # torch's kernels do, and they decide whether a bf16 recipe runs in bf16 or float32
+    # OMP_WAIT_POLICY changes how many steps an hour gives on a CPU (docs/benchmarks.md, "OpenMP's
+    # wait policy"), so a row records it (None: OpenMP's default)
     return {"python": platform.python_version(), "torch": torch.__version__, "cpu": cpu_model(),
             "kernels": torch.backends.cpu.get_cpu_capability(), "cores": os.cpu_count(),
-            "threads": torch.get_num_threads()}
+            "threads": torch.get_num_threads(), "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
 
 
 def recipe_config(name: str, data: Path, minutes: float, seed: int, threads: int) -> Config:
@@ -249,7 +251,8 @@ def trained_on(result: dict, model: dict) -> str:
     reports may come from other machines, so the summary names each one's."""
     t = model["train"]
     where = model.get("scored", {}).get("machine", result["machine"])
-    cpu = where.get("cpu", "?") + (f" ({where['kernels']})" if where.get("kernels") else "")
+    cpu = (where.get("cpu", "?") + (f" ({where['kernels']})" if where.get("kernels") else "")
+           + (f", OMP_WAIT_POLICY={where['omp_wait_policy']}" if where.get("omp_wait_policy") else ""))
     date = model.get("scored", {}).get("date", result["date"])
     seed = "" if len(seeds(result)) == 1 else f"seed {row_seed(result, model)}, "
     return f"{date}, {seed}{t['epochs']} epochs, {t.get('precision') or 'precision not recorded'}, {cpu}"

@@ -310,3 +310,20 @@ def test_recipes_over_seeds_are_the_mean_and_spread_of_their_seeds_rows():
     assert standard.row_validation(unvalidated) is None
     assert f"`{name_of[other]}`, mean" not in "\n".join(standard.over_seeds(altered))
     assert "## Recipes over seeds" in (ROOT / "docs" / "standard.md").read_text(encoding="utf-8")
+
+
+def test_a_rows_summary_names_the_openmp_wait_policy_it_was_trained_under(monkeypatch):
+    """OMP_WAIT_POLICY moves an hour's steps, so a row trained under it says so; rows without it
+    (OpenMP's default, and every row recorded before the field existed) read as before."""
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    assert standard.machine()["omp_wait_policy"] == "ACTIVE"
+    monkeypatch.delenv("OMP_WAIT_POLICY")
+    assert standard.machine()["omp_wait_policy"] is None
+    where = {"cpu": "AMD EPYC", "kernels": "AVX2"}
+    result = {"date": "2026-12-25", "seed": 6, "machine": where, "models": {}}
+    row = {"train": {"epochs": 18, "precision": "float32"}, "seed": 6,
+           "scored": {"date": "2026-12-25", "machine": {**where, "omp_wait_policy": "ACTIVE"}}}
+    result["models"]["r"] = row
+    assert standard.trained_on(result, row) == "2026-12-25, 18 epochs, float32, AMD EPYC (AVX2), OMP_WAIT_POLICY=ACTIVE"
+    row["scored"]["machine"]["omp_wait_policy"] = None
+    assert standard.trained_on(result, row) == "2026-12-25, 18 epochs, float32, AMD EPYC (AVX2)"
