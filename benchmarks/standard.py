@@ -119,8 +119,9 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # scored ones hold 30 % of the training windows; in three seeds lower on the test windows at every
 # horizon than 1.4's four-seed mean, inside its seeds on validation), -mirror-speed14-drop0-balance05
 # drawing actions by the square root of their windows (data.balance=0.5: seeds 1 and 2 are below
-# PGBIG's five-action mean at every horizon, seeds 3 to 5 and the five seeds' mean above it at
-# 1000 ms; one level with balance=1, and validation does not choose it). Their hours are in
+# PGBIG's five-action mean at every horizon, seeds 3 to 6 and the six seeds' mean above it at
+# 1000 ms; one level with balance=1, and validation does not choose it; the demo's recipe since
+# ff8e2da, chosen on validation over gcn-xyz at 8 minutes). Their hours are in
 # docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
