@@ -75,6 +75,8 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
         if "comparison" in model:
             machine = model["scored"]["machine"]
             cpu = machine["cpu"] + (f" ({machine['kernels']})" if "kernels" in machine else "")  # recorded since 4309cf7
+            if machine.get("omp_wait_policy"):  # recorded since ff8e2da
+                cpu += f", OMP_WAIT_POLICY={machine['omp_wait_policy']}"
             seed = "" if len(standard.seeds(now)) == 1 else f"seed {standard.row_seed(now, model)}, "
             assert rows[key].endswith(f"| {model['scored']['date']}, {seed}{model['train']['epochs']} epochs, "
                                       f"{model['train'].get('precision') or 'precision not recorded'}, "
