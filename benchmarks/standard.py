@@ -121,8 +121,11 @@ MAIN_TABLE = "3d-all"  # PGBIG's released setting: every window of every test fi
 # drawing actions by the square root of their windows (data.balance=0.5: seeds 1 and 2 are below
 # PGBIG's five-action mean at every horizon, seeds 3 to 6 and the six seeds' mean above it at
 # 1000 ms; one level with balance=1, and validation does not choose it; the demo's recipe since
-# ff8e2da, chosen on validation over gcn-xyz at 8 minutes). Their hours are in
-# docs/benchmarks.md, "The GCN on cmu-li".
+# ff8e2da, chosen on validation over gcn-xyz at 8 minutes), -...-balance05-outlier that with the
+# paper's outlier loss on position velocity and acceleration at its best weights (f = 0.1 each,
+# weights 0.01: under 0.05 % of the loss after the first epoch, its predictions inside the bounds more
+# often than the truth; no gain on its seed pair), -...-balance05-outlier1 that at weight 1 (the
+# term about 1 % of the loss; no gain either). Their hours are in docs/benchmarks.md, "The GCN on cmu-li".
 # mlp-aa is mlp-xyz's model on joint rotations (axis-angle radians), for the angle tables; its 3D
 # rows come from the protocol's forward kinematics of the predicted angles.
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
