@@ -53,9 +53,8 @@ def measure(predictor: Predictor, data: PreparedData, split: str, windows: int, 
     pred = predictor.predict_features(src_j)  # (B, T, D) de-normalised
     src_f, tgt_f = representations.encode(src_j, rep), representations.encode(tgt_j, rep)
     stats = data.position_kinematics() if positions else data.meta["kinematics"]
-    weights = ",".join(f"{short}=1" for short in ("vel", "acc"))
     base = "mpjpe" if positions else "mse"
-    cfg = parse_loss(f"{base}+outlier:{weights},lo={lo:g},hi={hi:g}+deviation:{weights},k={k:g}")
+    cfg = parse_loss(f"{base}+outlier:vel=1,acc=1,lo={lo:g},hi={hi:g}+deviation:vel=1,acc=1,k={k:g}")
     loss = MotionLoss(cfg, stats, rep, num_joints, constant=None if positions else data.constant_channels)
     with torch.no_grad():
         _, on_pred = loss(pred, tgt_f, src_f)
