@@ -179,9 +179,10 @@ def averagings(recipe: str, mirror_average: bool) -> tuple[bool, ...]:
 def validation_error(predictor: Predictor, data: PreparedData) -> float | None:
     """A position predictor's validation error as training computes it (mm, mean over the scored
     actions); None for an angle model (chosen on its MAE, recorded in the run's history)."""
-    if predictor.representation != representations.POSITIONS:
+    windows = WindowDataset(data, "validation", source="positions")
+    if predictor.representation != representations.POSITIONS or len(windows) == 0:
         return None
-    return validation_mpjpe(predictor, WindowDataset(data, "validation", source="positions"), data)["scored_mean"]
+    return validation_mpjpe(predictor, windows, data)["scored_mean"]
 
 
 def finished_run(run: Path, cfg: Config) -> bool:
@@ -628,7 +629,8 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--reuse", action="store_true", help="score finished runs of the same recipe in --work")
     parser.add_argument("--validation", default="tail", metavar="RULE",
-                        help="how prepare holds out validation windows: tail (default) or file (prepare --validation)")
+                        help="how prepare holds out validation windows: tail (default), file or none (prepare "
+                        "--validation; none trains on every training frame and scores only the last checkpoint)")
     parser.add_argument("--checkpoints", default="best,last",
                         help="which checkpoints of each run to score: best (validation-chosen), last, or both")
     parser.add_argument("--mirror-average", action="store_true",
@@ -690,6 +692,10 @@ def main() -> int:
             print(f"standard: --keep {args.keep}: {err}", file=sys.stderr)
             return 2
     rule = args.validation
+    if rule == "none" and "best" in checkpoints:
+        # best.pt of a run without validation windows follows the training loss: not a choice to report
+        progress("--validation none: no validation windows to choose a checkpoint on; scoring last.pt only")
+        checkpoints = ["last"]
     prepared = args.work / ("prepared-cmu-li" if rule == "tail" else f"prepared-cmu-li-validation-{rule}")
     if not is_prepared_folder(prepared) or (PreparedData(prepared).protocol or {}).get("name") != PROTOCOL:
         progress(f"prepare --protocol {PROTOCOL} --validation {rule} into {prepared}")

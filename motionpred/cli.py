@@ -691,8 +691,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", help="a benchmark protocol (see `motionpred protocols`): it fixes the files, "
                    "splits, frame rate, lengths and test windows; only --src-len/--tgt-len may be changed")
     p.add_argument("--validation", metavar="RULE", help="with a --protocol that has no validation files (cmu-li): tail (the end "
-                   "of each action's longest training file; the default) or file (one whole training file of "
-                   "each action with at least 3, a recording never trained on, as the test files are)")
+                   "of each action's longest training file; the default), file (one whole training file of "
+                   "each action with at least 3, a recording never trained on, as the test files are) or none "
+                   "(train on every training frame, as the reference codes do; score the last checkpoint)")
     p.add_argument("--format", help="force a reader (expmap, bvh, asfamc, amass, dip, npz)")
     p.add_argument("--fps", type=float, help=f"target frame rate (default {pc.fps:g})")
     p.add_argument("--src-len", type=int, help=f"observed frames (default {pc.src_len}, or the protocol's)")

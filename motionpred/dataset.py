@@ -936,8 +936,11 @@ VALIDATION_TAIL_STRIDE = 1
 # never trains on, as each test file is), the others keeping the tail rule. The file held out
 # gives at least VALIDATION_FILE_MIN_WINDOWS windows where one can (cmu-li's running files give
 # 2-21), because the validation mean weighs every scored action alike: an action whose file gives
-# 2 windows would otherwise move a fifth of the number on 2 nearly identical windows.
-VALIDATION_RULES = ("tail", "file")
+# 2 windows would otherwise move a fifth of the number on 2 nearly identical windows. "none" holds
+# out nothing: every training frame is trained on, as the reference codes train, and no checkpoint
+# can be chosen on validation: the one to score is the last of a fixed schedule (a recipe chosen
+# on validation beforehand, trained again on all its data).
+VALIDATION_RULES = ("tail", "file", "none")
 VALIDATION_FILE_MIN_FILES = 3
 VALIDATION_FILE_MIN_WINDOWS = 20
 
@@ -1154,6 +1157,9 @@ def prepare_protocol(sources: Sequence[str | os.PathLike], out: str | os.PathLik
 
 def _validation_text(protocol: protocols.Protocol, rule: str, stride: int) -> str:
     """How the validation windows were held out, for meta.json and the reports."""
+    if rule == "none":
+        return ("none: every frame of every training file is trained on, so no checkpoint is chosen on "
+                "validation (score the last one)")
     share = f"{protocol.validation_tail:.0%}"
     tail = (f"the last {share} of {{}} training frames (at least one window), from its longest training file; "
             f"windows every {stride} frame{'s' if stride > 1 else ''}")
@@ -1170,8 +1176,8 @@ def _validation_tails(protocol: protocols.Protocol, loaded: list, window: int, r
     from its longest file, if that file keeps a training window. With the "file" rule an action
     with at least VALIDATION_FILE_MIN_FILES training files gives instead the whole file whose
     length is nearest that share, of those giving VALIDATION_FILE_MIN_WINDOWS windows (of those
-    with a window if none does). {path: frames}."""
-    if protocol.validation_tail <= 0:
+    with a window if none does). The "none" rule holds out nothing. {path: frames}."""
+    if protocol.validation_tail <= 0 or rule == "none":
         return {}
     by_action: dict[str, list[tuple[int, Path]]] = {}
     for _, path, role, motion, step in loaded:
