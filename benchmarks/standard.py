@@ -6,7 +6,8 @@
 Steps, each with the library's own commands (what a user would run):
 1. ``prepare --protocol cmu-li`` of ``$MOTIONPRED_DATA/cmu-expmap`` (50 observed -> 25 predicted
    frames, every 2nd frame; validation = the end of each action's longest training file, or with
-   ``--validation file`` one whole training file per action: ``prepare --validation``);
+   ``--validation file`` one whole training file per action, or with ``--validation none`` nothing
+   (every training frame trained on; only ``last.pt`` scored): ``prepare --validation``);
 2. ``train`` each recipe below for at most ``--minutes`` on this machine, seed ``--seed``; the
    checkpoint is chosen on the validation windows, never on test windows;
 3. ``evaluate --protocol cmu-li`` of each run's validation-chosen checkpoint (``best.pt``) and of
@@ -22,9 +23,9 @@ The JSON holds numbers only (no recordings, windows or weights). Runs are kept i
 ``--keep docs/standard.json`` keeps an earlier report's rows of the recipes not run now (each
 naming the date, commit and CPU it was trained on);
 ``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
-docs/standard.md is that rendering). Each row records its validation rule: a row of the file rule is
-named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
-into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier rows of the
+docs/standard.md is that rendering). Each row records its validation rule: a row of the file (or
+none) rule is named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on
+data prepared into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier rows of the
 same recipe, rule and seed: another seed's rows stand beside the earlier ones, after them, named
 ``RECIPE (seed N)`` when the earlier report holds the recipe at another seed first.
 ``--mirror-average`` also scores each checkpoint of a position recipe with its predictions
@@ -217,6 +218,8 @@ def _selected_on(history: list[dict]) -> str:
     """Which validation number chose best.pt, read from the run's records (runs trained before
     the scored-actions rule have no "scored_mean")."""
     last = history[-1]
+    if not any(key.startswith("val_") for key in last):
+        return "none (no validation windows)"
     if "val_mpjpe" in last:
         return "scored_mean" if "scored_mean" in last["val_mpjpe"] else "mean"
     return "mae at the last horizon" + (", mean over the scored actions" if "val_mae_scored" in last else "")
@@ -497,7 +500,8 @@ def markdown(result: dict) -> str:
     texts = {m.get("validation", result["validation"]) for m in result["models"].values()} or {result["validation"]}
     validations = (next(iter(texts)) if len(texts) == 1 else
                    "each row's section names its validation windows; a row named `(validation: file)` holds out "
-                   "whole training files")
+                   "whole training files, one named `(validation: none)` none: it trains on every training frame, "
+                   "as the reference codes do, and only its last epoch is scored")
     lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
              f"Written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}`; "
              f"python {result['machine']['python']}, torch {result['machine']['torch']}, "
@@ -540,8 +544,11 @@ def markdown(result: dict) -> str:
                   f"Recipe: `{json.dumps(model['recipe'], sort_keys=True)}`. Trained "
                   f"{t['train_minutes']:.1f} min, {t['epochs']} epochs ({t['steps']} steps, median "
                   f"{t['windows_per_s']:.0f} windows/s{', ' + t['precision'] if t.get('precision') else ''}), "
-                  f"{t['parameters']} parameters; best validation epoch "
-                  f"{t['best_epoch']} (by the validation {t.get('selected_on', 'mean')}); {scored}."
+                  f"{t['parameters']} parameters; "
+                  + (f"best validation epoch {t['best_epoch']} (by the validation {t.get('selected_on', 'mean')})"
+                     if validation_rule(model) != "none" else
+                     "no validation windows: every frame of the training files trained on")
+                  + f"; {scored}."
                   + (" Reused: this run was trained before the commit named above, by the code of an earlier one."
                      if t.get("reused") else "")
                   + (f" Kept from an earlier report: trained and scored on {model['scored']['date']} at commit "

@@ -238,6 +238,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     title = f"best validation {result.metric}{over}:"
     if best:
         print(f"{title} " + "  ".join(f"@{h}: {v:.4f}" for h, v in best.items()))
+    else:
+        print("no validation windows: best.pt followed the training loss; score last.pt, the end of the schedule")
     if best and result.baseline_mae:
         print(f"{'zero-velocity:':<{len(title)}} " + "  ".join(f"@{h}: {v:.4f}" for h, v in result.baseline_mae.items()))
         key = result.score_key or max(best, key=int)

@@ -304,6 +304,28 @@ def test_cmu_li_file_validation_holds_out_a_whole_recording_per_action(cmu_li, c
     assert cmu_li.protocol["validation"].startswith("the last 10% of each action's training frames")
 
 
+def test_cmu_li_without_validation_trains_on_every_training_frame(cmu_li, cmu_rows, cmu_expmap_dir, tmp_path):
+    """prepare_protocol(validation="none"): no validation clip or window; each training file is one
+    whole training clip (the tail rule's head and tail joined again), its rows decimated as the
+    protocol does; the test windows and the statistics' frame count follow."""
+    data = PreparedData(prepare_protocol([cmu_expmap_dir], tmp_path / "prepared", "cmu-li", src_len=SRC,
+                                         tgt_len=TGT, progress=False, validation="none").out)
+    assert not clips_of(data, split="validation") and len(data.windows("validation")) == 0
+    train = {c["name"]: (i, c) for i, c in clips_of(data, split="train")}
+    files = {key: rows for key, rows in cmu_rows.items() if key.startswith("train/")}
+    assert sorted(train) == sorted(files)
+    for key, rows in files.items():
+        index, clip = train[key]
+        assert clip["first_frame"] == 0 and clip["frames"] == math.ceil(len(rows) / CMU_STEP)
+        np.testing.assert_allclose(clip_rotations(data, index),
+                                   rows[::CMU_STEP, 3:].reshape(clip["frames"], CMU_JOINTS, 3), atol=1e-6)
+    tail_frames = sum(c["frames"] for _, c in clips_of(cmu_li, split="train") + clips_of(cmu_li, split="validation")
+                      if c["file_split"] == "train")
+    assert sum(c["frames"] for _, c in train.values()) == tail_frames
+    assert data.protocol["windows"] == cmu_li.protocol["windows"]
+    assert data.protocol["validation_rule"] == "none" and data.protocol["validation"].startswith("none: every frame")
+
+
 def test_cmu_li_zero_velocity_3d_tables_equal_a_direct_computation(cmu_li, cmu_rows):
     data = thinned(cmu_li.root, {"all": 40})  # ltd8 in full (48 windows), every 40th of "all"
     report = evaluate_protocol(zero_velocity_predictor(data), data, baseline=True)
@@ -587,7 +609,7 @@ def test_prepare_validation_rule_is_checked(tmp_path, capsys, h36m_src):
     src = write_layout(tmp_path / "src", frames=200)
     out = tmp_path / "out"
     fails(capsys, ["prepare", str(src), "--protocol", "cmu-li", "--validation", "last", "--out", str(out), "-q"],
-          "validation: expected one of tail, file, got 'last'")
+          "validation: expected one of tail, file, none, got 'last'")
     fails(capsys, ["prepare", str(h36m_src), "--protocol", "h36m", "--validation", "file", "--out", str(out), "-q"],
           "validation: the h36m protocol has validation files of its own")
     fails(capsys, ["prepare", str(src), "--validation", "file", "--out", str(out), "-q"],
@@ -778,3 +800,23 @@ def test_a_model_reading_its_last_frames_is_scored_on_the_windows_of_that_input_
     for wrong in (observed - 1, src_len + 1):
         with pytest.raises(MotionpredError, match="observed_frames"):
             evaluate_protocol(predictor, data, observed_frames=wrong)
+
+
+def test_train_without_validation_windows_says_which_checkpoint_to_score(tmp_path, capsys):
+    """`prepare --validation none` then `train`: no validation windows, so best.pt follows the
+    training loss; train says so once and names last.pt, and evaluate scores it."""
+    src = write_layout(tmp_path / "src", frames=200)
+    data = tmp_path / "prepared"
+    assert cli.main(["prepare", str(src), "--protocol", "cmu-li", "--validation", "none", "--out", str(data),
+                     "--src-len", "10", "-q"]) == 0, capsys.readouterr().err
+    capsys.readouterr()
+    run = tmp_path / "run"
+    code = cli.main(["train", "--data", str(data), "--model", "mlp", "--representation", "xyz", "--epochs", "1",
+                     "--batch-size", "64", "--device", "cpu", "--set", "model.num_blocks=2", "--out", str(run), "-q"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "no validation windows: best.pt followed the training loss; score last.pt" in out
+    assert "best validation" not in out and "zero-velocity" not in out
+    assert cli.main(["evaluate", str(run / "last.pt"), "--data", str(data), "--protocol", "cmu-li", "--device", "cpu",
+                     "-q"]) == 0, capsys.readouterr().err
+    assert "3d-all" in capsys.readouterr().out

@@ -329,3 +329,31 @@ def test_a_rows_summary_names_the_openmp_wait_policy_it_was_trained_under(monkey
     assert standard.trained_on(result, row) == "2026-12-25, 18 epochs, float32, AMD EPYC (AVX2), OMP_WAIT_POLICY=ACTIVE"
     row["scored"]["machine"]["omp_wait_policy"] = None
     assert standard.trained_on(result, row) == "2026-12-25, 18 epochs, float32, AMD EPYC (AVX2)"
+
+
+def test_a_row_trained_without_validation_windows_says_so_and_is_never_chosen_on_validation():
+    """A `--validation none` row (every training frame trained on, its last epoch scored) is named by
+    its rule, its section says it had no validation windows, and it is no candidate of `## Chosen on
+    validation`, whose rows keep their choice."""
+    earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    last = next(m for m in earlier["models"].values() if standard.validation_rule(m) == "tail"
+                and m["checkpoint"] == "last" and m.get("comparison"))
+    run, none_text = last["recipe_name"], "none: every frame of every training file is trained on (a test's stand-in)"
+    now = json.loads(json.dumps(earlier))
+    now.update(git="f" * 40, date="2027-01-01", minutes={run: 60.0}, validation=none_text)
+    key = standard.row_name(run, "none", "last")
+    now["models"] = {key: dict(last, validation_rule="none", validation=none_text, validation_error=None,
+                               train=dict(last["train"], selected_on=standard._selected_on([{"epoch": 1}])),
+                               scored={"date": now["date"], "git": now["git"], "machine": now["machine"]})}
+    standard.keep_rows(now, earlier, [run], "none")
+    assert key == f"{run} (validation: none) (last epoch)" and key in now["models"]
+    assert standard.row_validation(now["models"][key]) is None
+    text = standard.markdown(now)
+    sections = {s.splitlines()[0]: s for s in text.split("\n## ")[1:]}
+    assert "no validation windows: every frame of the training files trained on" in sections[key]
+    assert "best validation epoch" not in sections[key].split("\n\n")[1]
+    assert f"Validation windows: {none_text}." in sections[key]
+    assert "one named `(validation: none)` none" in text
+    assert standard.chosen_on_validation(now) == standard.chosen_on_validation(earlier)
+    assert key not in "\n".join(standard.chosen_on_validation(now))
+    assert standard._selected_on([{"epoch": 1, "val_mpjpe": {"scored_mean": 1.0}}]) == "scored_mean"
