@@ -500,7 +500,7 @@ def markdown(result: dict) -> str:
     texts = {m.get("validation", result["validation"]) for m in result["models"].values()} or {result["validation"]}
     validations = (next(iter(texts)) if len(texts) == 1 else
                    "each row's section names its validation windows; a row named `(validation: file)` holds out "
-                   "whole training files, one named `(validation: none)` none: it trains on every training frame, "
+                   "whole training files, one named `(validation: none)` nothing: it trains on every training frame, "
                    "as the reference codes do, and only its last epoch is scored")
     lines = ["# The standard benchmark: cmu-li (the CMU set of Li et al. as LTD and PGBIG score it)", "",
              f"Written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}`; "

@@ -353,7 +353,7 @@ def test_a_row_trained_without_validation_windows_says_so_and_is_never_chosen_on
     assert "no validation windows: every frame of the training files trained on" in sections[key]
     assert "best validation epoch" not in sections[key].split("\n\n")[1]
     assert f"Validation windows: {none_text}." in sections[key]
-    assert "one named `(validation: none)` none" in text
+    assert "one named `(validation: none)` nothing" in text
     assert standard.chosen_on_validation(now) == standard.chosen_on_validation(earlier)
     assert key not in "\n".join(standard.chosen_on_validation(now))
     assert standard._selected_on([{"epoch": 1, "val_mpjpe": {"scored_mean": 1.0}}]) == "scored_mean"
