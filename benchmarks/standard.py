@@ -23,9 +23,9 @@ The JSON holds numbers only (no recordings, windows or weights). Runs are kept i
 ``--keep docs/standard.json`` keeps an earlier report's rows of the recipes not run now (each
 naming the date, commit and CPU it was trained on);
 ``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
-docs/standard.md is that rendering). Each row records its validation rule: a row of the file (or
-none) rule is named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on
-data prepared into ``prepared-cmu-li-validation-file``, and ``--keep`` replaces only the earlier rows of the
+docs/standard.md is that rendering). Each row records its validation rule: a row of the file rule
+is named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
+into ``prepared-cmu-li-validation-file`` (the none rule likewise), and ``--keep`` replaces only the earlier rows of the
 same recipe, rule and seed: another seed's rows stand beside the earlier ones, after them, named
 ``RECIPE (seed N)`` when the earlier report holds the recipe at another seed first.
 ``--mirror-average`` also scores each checkpoint of a position recipe with its predictions
@@ -179,11 +179,12 @@ def averagings(recipe: str, mirror_average: bool) -> tuple[bool, ...]:
 
 def validation_error(predictor: Predictor, data: PreparedData) -> float | None:
     """A position predictor's validation error as training computes it (mm, mean over the scored
-    actions); None for an angle model (chosen on its MAE, recorded in the run's history)."""
-    windows = WindowDataset(data, "validation", source="positions")
-    if predictor.representation != representations.POSITIONS or len(windows) == 0:
+    actions); None for an angle model (chosen on its MAE, recorded in the run's history) and for
+    data without validation windows (`--validation none`)."""
+    if predictor.representation != representations.POSITIONS:
         return None
-    return validation_mpjpe(predictor, windows, data)["scored_mean"]
+    windows = WindowDataset(data, "validation", source="positions")
+    return validation_mpjpe(predictor, windows, data)["scored_mean"] if len(windows) else None
 
 
 def finished_run(run: Path, cfg: Config) -> bool:
