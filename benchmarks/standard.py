@@ -14,16 +14,18 @@ Steps, each with the library's own commands (what a user would run):
    its last one (``last.pt``, the end of the cosine schedule; ``--checkpoints`` picks): every table
    (3D and angles; LTD's 8 windows per file and PGBIG's all windows), per action, beside
    zero-velocity on the same windows;
-4. ``docs/standard.md`` and ``docs/standard.json``: our rows next to PGBIG's released per-action
-   3D numbers (the target: at or below them at every horizon, on the actions both have) and LTD's
-   angle mean, with the zero-velocity row and how far each model is from it.
+4. ``docs/standard.md`` (the front page: which rows meet the target, the means over seeds, the row
+   validation chooses, every row's means), ``docs/standard-rows.md`` (every row's section) and
+   ``docs/standard.json``: our rows next to PGBIG's released per-action 3D numbers (the target: at
+   or below them at every horizon, on the actions both have) and LTD's angle mean, with the
+   zero-velocity row and how far each model is from it.
 
 The JSON holds numbers only (no recordings, windows or weights). Runs are kept in ``--work``;
 ``--reuse`` scores runs already there (same recipe, finished) instead of training them again;
 ``--keep docs/standard.json`` keeps an earlier report's rows of the recipes not run now (each
 naming the date, commit and CPU it was trained on);
 ``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
-docs/standard.md is that rendering). Each row records its validation rule: a row of the file rule
+docs/standard.md and docs/standard-rows.md are that rendering). Each row records its validation rule: a row of the file rule
 is named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
 into ``prepared-cmu-li-validation-file`` (the none rule likewise), and ``--keep`` replaces only the earlier rows of the
 same recipe, rule and seed: another seed's rows stand beside the earlier ones, after them, named
@@ -42,6 +44,7 @@ import datetime
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -277,41 +280,93 @@ def seeds(result: dict) -> set[int]:
     return {row_seed(result, m) for m in result["models"].values()} or {result["seed"]}
 
 
-def summary(result: dict) -> list[str]:
-    """The first table a reader wants: every scored row's 3d-all mean over the six actions beside
-    PGBIG's and zero-velocity's, and where each row was trained."""
-    rows, labels, pub_row = [], None, None
-    zeros: dict[int, tuple[dict, list[str]]] = {}  # observed frames -> zero-velocity's means, its rows
-    for name, model in result["models"].items():
-        cmp = model.get("comparison")
-        if not cmp:
+def github_anchors(text: str) -> dict[str, str]:
+    """Each heading of a Markdown text -> the anchor GitHub gives it (github-slugger's rule: lower
+    case, punctuation but hyphens and underscores dropped, spaces as hyphens, and an anchor already
+    taken numbered -1, -2, ...), for the first heading of each text."""
+    anchors: dict[str, str] = {}
+    taken: dict[str, int] = {}
+    for line in text.splitlines():
+        if not line.startswith("#"):
             continue
-        labels = cmp["labels_ms"]
-        six = cmp["means"]["mean of the six"]
-        rows.append(f"| {name} | " + " | ".join(_cell(six[lab]["ours"]) for lab in labels)
-                    + f" | {sum(v['met'] for r in cmp['per_action'].values() for v in r.values())} of "
-                    f"{sum(len(r) for r in cmp['per_action'].values())} | {trained_on(result, model)} |")
-        pub_row = f"| {cmp['method']} | " + " | ".join(_cell(six[lab]["published"]) for lab in labels) + " | | |"
+        heading = line.lstrip("#").strip()
+        base = slug = re.sub(r"[^\w\- ]", "", heading.lower()).replace(" ", "-")
+        while slug in taken:
+            taken[base] += 1
+            slug = f"{base}-{taken[base]}"
+        taken[slug] = 0
+        anchors.setdefault(heading, slug)
+    return anchors
+
+
+def summary(result: dict, links: dict[str, str] | None = None) -> list[str]:
+    """The tables a reader wants first: every scored row's 3d-all mean over the five trained actions
+    (the target's comparable mean) and over the six, beside PGBIG's and zero-velocity's, and where
+    each row was trained. `links`: row name -> the link to its section."""
+    links = links or {}
+    compared = [(name, model) for name, model in result["models"].items() if model.get("comparison")]
+    if not compared:
+        return []
+    zeros: dict[int, tuple[dict, list[str]]] = {}  # observed frames -> zero-velocity's means, its rows
+    for name, model in compared:
         table = model["report"]["tables"][MAIN_TABLE]
         observed = table.get("observed_frames", model["report"]["src_len"])
-        names = zeros.setdefault(observed, (table["zero_velocity"]["mean"], []))[1]
+        names = zeros.setdefault(observed, (table["zero_velocity"], []))[1]
         if model["recipe_name"] not in names:
             names.append(model["recipe_name"])
-    if not rows:
+    first = compared[0][1]["comparison"]
+    labels, method = first["labels_ms"], first["method"]
+    lines = []
+    for title in first["means"]:
+        untrained = compared[0][1]["report"].get("missing", {}).get("train", [])  # as compare() reads it
+        actions = [a for a in first["per_action"] if title == "mean of the six" or a not in untrained]
+        lines += [f"## Summary: 3d-all, {title} actions (mm)", "",
+                  "| row | " + " | ".join(f"{lab} ms" for lab in labels) + f" | cells at or below {method} | trained |",
+                  "|---|" + "---|" * (len(labels) + 2)]
+        for name, model in compared:
+            cmp = model["comparison"]
+            means = cmp["means"][title]
+            cells = sum(v["met"] for r in cmp["per_action"].values() for v in r.values())
+            total = sum(len(r) for r in cmp["per_action"].values())
+            shown = f"[{name}]({links[name]})" if name in links else name
+            lines.append(f"| {shown} | " + " | ".join(_cell(means[lab]["ours"]) for lab in labels)
+                         + f" | {cells} of {total} | {trained_on(result, model)} |")
+        lines.append(f"| {method} | " + " | ".join(_cell(first["means"][title][lab]["published"]) for lab in labels)
+                     + " | | |")
+        for observed, (zero, names) in sorted(zeros.items()):
+            # one row per window set: a model that reads fewer observed frames has more windows
+            which = "" if len(zeros) == 1 else f" (windows of {observed} observed frames: {', '.join(names)})"
+            values = [np.mean([zero["per_action"][a]["values"][lab] for a in actions]) for lab in labels]
+            lines.append(f"| zero-velocity{which} | " + " | ".join(_cell(v) for v in values) + " | | |")
+        lines.append("")
+    return lines + [
+        "Rows named `(last epoch)` score the checkpoint at the end of the training budget instead of the "
+        "validation-chosen one; neither choice looks at test windows. The cells column counts the actions and "
+        "horizons (of the six actions) at or below the published row. The `trained` column names the day, "
+        "the epochs the budget held, the precision and the CPU (with torch's kernels where recorded) of each "
+        "row: rows kept from earlier reports may come from another CPU, and a CPU without bf16 products "
+        "trains a bf16 recipe in float32, with fewer epochs in the same minutes.", ""]
+
+
+def at_a_glance(result: dict) -> list[str]:
+    """Which rows meet the target: the mean of each action set at or below the published row at every
+    horizon, and every action at every horizon (the target itself)."""
+    compared = [(name, model) for name, model in result["models"].items() if model.get("comparison")]
+    if not compared:
         return []
-    zero_rows = []
-    for observed, (zero, names) in sorted(zeros.items()):
-        # one row per window set: a model that reads fewer observed frames has more windows
-        which = "" if len(zeros) == 1 else f" (windows of {observed} observed frames: {', '.join(names)})"
-        zero_rows.append(f"| zero-velocity{which} | " + " | ".join(_cell(zero[lab]) for lab in labels) + " | | |")
-    return ["## Summary: 3d-all, mean of the six actions (mm)", "",
-            "| row | " + " | ".join(f"{lab} ms" for lab in labels) + " | cells at or below PGBIG | trained |",
-            "|---|" + "---|" * (len(labels) + 2), *rows, pub_row, *zero_rows, "",
-            "Rows named `(last epoch)` score the checkpoint at the end of the training budget instead of the "
-            "validation-chosen one; neither choice looks at test windows. The `trained` column names the day, "
-            "the epochs the budget held, the precision and the CPU (with torch's kernels where recorded) of each "
-            "row: rows kept from earlier reports may come from another CPU, and a CPU without bf16 products "
-            "trains a bf16 recipe in float32, with fewer epochs in the same minutes.", ""]
+    first = compared[0][1]["comparison"]
+    method = first["method"]
+    lines = ["## At a glance", "",
+             f"Of {len(compared)} rows (each one seed of one recipe, one checkpoint rule and averaging; "
+             "`Recipes over seeds` below gives their means over seeds):"]
+    for title in first["means"]:
+        met = [name for name, m in compared if all(v["met"] for v in m["comparison"]["means"][title].values())]
+        lines.append(f"- at or below {method} at every horizon on the {title} actions: {len(met)}"
+                     + (": " + ", ".join(f"`{n}`" for n in met) if met else "") + ".")
+    every = [name for name, m in compared if m["comparison"]["met_everywhere"]]
+    lines.append(f"- at or below {method} on every action at every horizon (the target): {len(every)}"
+                 + (": " + ", ".join(f"`{n}`" for n in every) if every else "") + ".")
+    return lines + [""]
 
 
 def row_validation(model: dict) -> float | None:
@@ -404,7 +459,7 @@ def over_seeds(result: dict) -> list[str]:
         return row_name(recipe, rule, checkpoint, averaged)
 
     lines = ["## Recipes over seeds", "",
-             "Each row of the tables above is one seed of one recipe. For every recipe scored at more than one "
+             "Each row of the summary below is one seed of one recipe. For every recipe scored at more than one "
              "seed (the same checkpoint rule and averaging in every seed): the mean ± standard deviation (n − 1) over its seeds of the mean over "
              f"actions, and at how many horizons that mean is at or below {method}'s. `validation` is the mean "
              "over the seeds of each row's validation error (of the predictor it scores: what chooses the "
@@ -496,9 +551,24 @@ def keep_rows(result: dict, earlier: dict, recipes: list[str], rule: str = "tail
     result["models"] = {k: rows[k] for k in order}
 
 
-def markdown(result: dict) -> str:
+ROWS_SUFFIX = "-rows"  # docs/standard.md's rows, section by section: docs/standard-rows.md
+
+
+def rows_path(out: Path) -> Path:
+    """Where the report written to `out` keeps its rows' sections."""
+    return out.with_name(f"{out.stem}{ROWS_SUFFIX}{out.suffix}")
+
+
+def _validation_texts(result: dict) -> set[str]:
+    return {m.get("validation", result["validation"]) for m in result["models"].values()} or {result["validation"]}
+
+
+def markdown(result: dict, rows_file: str = f"standard{ROWS_SUFFIX}.md") -> str:
+    """The report's front page: what is compared, which rows meet the target, the means over seeds,
+    the row validation chooses, every row's means (each linked to its section in `rows_file`, which
+    `rows_markdown` writes) and the protocol's notes."""
     proto = protocols.get(PROTOCOL)
-    texts = {m.get("validation", result["validation"]) for m in result["models"].values()} or {result["validation"]}
+    texts = _validation_texts(result)
     validations = (next(iter(texts)) if len(texts) == 1 else
                    "each row's section names its validation windows; a row named `(validation: file)` holds out "
                    "whole training files, one named `(validation: none)` nothing: it trains on every training frame, "
@@ -509,7 +579,9 @@ def markdown(result: dict) -> str:
              f"{result['machine']['cores']} cores, CPU only. "
              + (f"Seed {result['seed']}" if len(seeds(result)) == 1 else "Seeds: each row's `trained` column names its own")
              + "; training budgets (minutes): "
-             f"{', '.join(f'{k} {v:g}' for k, v in result['minutes'].items())}. Numbers only; the JSON beside this file holds them all."
+             f"{', '.join(f'{k} {v:g}' for k, v in result['minutes'].items())}. Numbers only; the JSON beside this file holds them all, and "
+             f"[{rows_file}]({rows_file}) every row's section (per action, against PGBIG, every table of the "
+             "protocol)."
              + (" Rows kept from an earlier report (`--keep`) name the date, commit and CPU they were trained and "
                 "scored on in their section." if any(_kept(result, m) for m in result["models"].values()) else ""), "",
              "## What is compared", "",
@@ -531,9 +603,23 @@ def markdown(result: dict) -> str:
              "the number), or the last one of the run (rows marked `(last epoch)`). "
              "The reference CMU scripts define no validation split. "
              + " ".join(f"{p.method}: {p.checkpoint}." for p in proto.published if p.checkpoint), ""]
-    lines += summary(result)
-    lines += chosen_on_validation(result)
+    anchors = github_anchors(rows_markdown(result))
+    lines += at_a_glance(result)
     lines += over_seeds(result)
+    lines += chosen_on_validation(result)
+    lines += summary(result, {name: f"{rows_file}#{anchors[name]}" for name in result["models"] if name in anchors})
+    lines += ["## Notes", "", *[f"- {n}" for n in proto.notes], ""]
+    return "\n".join(lines)
+
+
+def rows_markdown(result: dict, front_file: str = "standard.md") -> str:
+    """Every row's section: its recipe and training, the 3d-all table per action beside zero-velocity
+    and PGBIG, the comparison with PGBIG, and every table of the protocol."""
+    texts = _validation_texts(result)
+    lines = ["# The standard benchmark, row by row: cmu-li", "",
+             f"Every row of [{front_file}]({front_file}) (its summary, the means over seeds and the row validation "
+             f"chooses), written by `python benchmarks/standard.py` on {result['date']} at commit `{result['git']}` "
+             "from the JSON beside it.", ""]
     for name, model in result["models"].items():
         cmp = model.get("comparison")
         rep = model["report"]
@@ -620,7 +706,6 @@ def markdown(result: dict) -> str:
                                  + " | ".join(f"{p['mean'][lab]:g}" if lab in p["mean"] else "" for lab in labels)
                                  + " |")
         lines.append("")
-    lines += ["## Notes", "", *[f"- {n}" for n in proto.notes], ""]
     return "\n".join(lines)
 
 
@@ -644,21 +729,24 @@ def main() -> int:
     parser.add_argument("--mirror-average", action="store_true",
                         help="also score each checkpoint of a position recipe mirror-averaged (a recipe "
                         "trained on mirrored windows always is)")
-    parser.add_argument("--out", type=Path, default=Path("docs/standard.md"))
+    parser.add_argument("--out", type=Path, default=Path("docs/standard.md"),
+                        help="the front page; every row's section goes beside it, its name with -rows added")
     parser.add_argument("--json", type=Path, default=Path("docs/standard.json"))
     parser.add_argument("--keep", type=Path, metavar="JSON",
                         help="keep the rows of an earlier report (its JSON) whose recipes are not run now")
     parser.add_argument("--render", type=Path, metavar="JSON",
-                        help="write --out from a JSON this script wrote, training and scoring nothing")
+                        help="write --out and its rows from a JSON this script wrote, training and scoring nothing")
     args = parser.parse_args()
     if args.render:
         try:
             result = json.loads(args.render.read_text(encoding="utf-8"))
-            text = markdown(result)
+            text = markdown(result, rows_path(args.out).name)
+            rows = rows_markdown(result, args.out.name)
         except (OSError, ValueError, KeyError, TypeError) as err:
             print(f"standard: --render {args.render}: {err}", file=sys.stderr)
             return 2
         atomic_write_text(args.out, text)
+        atomic_write_text(rows_path(args.out), rows)
         return 0
     if args.data is None or not args.data.is_dir():
         print(f"standard: no data folder ({args.data}); set MOTIONPRED_DATA or pass --data", file=sys.stderr)
@@ -739,10 +827,12 @@ def main() -> int:
                 result["time_labels"] = report["time_labels"]
     if earlier is not None:
         keep_rows(result, earlier, recipes, rule)
-    for path, text in ((args.json, json.dumps(result, indent=1) + "\n"), (args.out, markdown(result))):
+    for path, text in ((args.json, json.dumps(result, indent=1) + "\n"),
+                       (args.out, markdown(result, rows_path(args.out).name)),
+                       (rows_path(args.out), rows_markdown(result, args.out.name))):
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, text)
-    progress(f"wrote {args.out} and {args.json}")
+    progress(f"wrote {args.out}, {rows_path(args.out)} and {args.json}")
     return 0
 
 

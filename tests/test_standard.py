@@ -4,6 +4,7 @@ published rows' checkpoints were chosen."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -19,6 +20,23 @@ import standard  # noqa: E402
 def test_the_committed_report_renders_from_its_json_byte_for_byte():
     result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
     assert standard.markdown(result) == (ROOT / "docs" / "standard.md").read_text(encoding="utf-8")
+    assert standard.rows_markdown(result) == (ROOT / "docs" / "standard-rows.md").read_text(encoding="utf-8")
+
+
+def test_the_front_page_is_short_and_links_every_row_to_its_section():
+    """docs/standard.md holds the summary, the means over seeds and the choice on validation; each
+    row's name in the summary links to the anchor GitHub gives its section in docs/standard-rows.md."""
+    result = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    front, rows = standard.markdown(result), standard.rows_markdown(result)
+    assert len(front.splitlines()) < 3 * len(result["models"]) + 150 < len(rows.splitlines())
+    assert "### 3d-all (mm) per action" not in front and "## Summary" not in rows
+    anchors = standard.github_anchors(rows)
+    for name, model in result["models"].items():
+        assert f"[{name}](standard-rows.md#{anchors[name]})" in front, name
+        assert re.fullmatch(r"[a-z0-9_\-]+", anchors[name]), anchors[name]
+    assert standard.github_anchors("# A b\n## A b\n### x (y: z) (last epoch)\n") == {
+        "A b": "a-b", "x (y: z) (last epoch)": "x-y-z-last-epoch"}
+    assert standard.github_anchors("# a\n# a\n# a-1\n")["a-1"] == "a-1-1"
 
 
 def test_the_report_says_which_published_rows_chose_their_checkpoint_on_test_windows():
@@ -32,13 +50,17 @@ def test_render_writes_the_report_from_a_json_and_rejects_a_broken_one(tmp_path)
     done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standard.py"), "--render",
                            str(ROOT / "docs" / "standard.json"), "--out", str(out)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    assert out.read_text(encoding="utf-8") == (ROOT / "docs" / "standard.md").read_text(encoding="utf-8")
+    assert out.read_text(encoding="utf-8") == (ROOT / "docs" / "standard.md").read_text(
+        encoding="utf-8").replace("standard-rows.md", "std-rows.md")  # the links name the rows file written
+    assert (tmp_path / "std-rows.md").read_text(encoding="utf-8") == (
+        (ROOT / "docs" / "standard-rows.md").read_text(encoding="utf-8").replace("[standard.md](standard.md)",
+                                                                                 "[std.md](std.md)"))
     broken = tmp_path / "broken.json"
     broken.write_text('{"protocol": "cmu-li"}', encoding="utf-8")
     done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standard.py"), "--render", str(broken),
                            "--out", str(tmp_path / "x.md")], capture_output=True, text=True)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and "broken.json" in done.stderr
-    assert not (tmp_path / "x.md").exists()
+    assert not (tmp_path / "x.md").exists() and not (tmp_path / "x-rows.md").exists()
 
 
 def test_kept_rows_keep_their_own_date_commit_and_budget():
@@ -61,7 +83,7 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
     for key, model in now["models"].items():
         assert standard._kept(now, model) == (not ran(model)), key
     text = standard.markdown(now)
-    for section in text.split("\n## ")[1:]:
+    for section in standard.rows_markdown(now).split("\n## ")[1:]:
         title = section.splitlines()[0]
         if title not in now["models"]:
             continue
@@ -69,7 +91,8 @@ def test_kept_rows_keep_their_own_date_commit_and_budget():
         kept = f"Kept from an earlier report: trained and scored on {scored['date']} at commit `{scored['git']}`"
         assert (kept in section) == (not ran(now["models"][title])), title
     # the summary names each row's own day and CPU, the run's and the kept ones'
-    rows = {line.split(" | ")[0][2:]: line for line in text.split("## Summary")[1].split("\n## ")[0].splitlines()
+    rows = {re.sub(r"^\[(.*)\]\(.*\)$", r"\1", line.split(" | ")[0][2:]): line
+            for line in text.split("## Summary")[1].split("\n## ")[0].splitlines()
             if line.startswith("| ") and " | " in line}
     for key, model in now["models"].items():
         if "comparison" in model:
@@ -116,7 +139,7 @@ def test_rows_of_another_validation_rule_stand_beside_the_same_recipe(tmp_path):
                for k, m in now["models"].items() if k in earlier["models"])
     text = standard.markdown(now)
     assert "each row's section names its validation windows" in text
-    sections = {s.splitlines()[0]: s for s in text.split("\n## ")[1:]}
+    sections = {s.splitlines()[0]: s for s in standard.rows_markdown(now).split("\n## ")[1:]}
     assert f"Validation windows: {file_text}." in sections[f"{run} (validation: file)"]
     tail_text = earlier["models"][run].get("validation", earlier["validation"])
     assert f"Validation windows: {tail_text}." in sections[run]
@@ -156,11 +179,11 @@ def test_a_mirror_averaged_row_is_named_and_says_what_it_scored():
     assert standard.row_name(model["recipe_name"], standard.validation_rule(model), "best", True) \
         == key + " (mirror-averaged)"
     assert standard.row_name("gcn-xyz", "file", "last", True) == "gcn-xyz (validation: file) (last epoch) (mirror-averaged)"
-    text = standard.markdown(dict(result, models={key + " (mirror-averaged)": dict(model, mirror_averaged=True,
-                                                                                   validation_error=61.234)}))
+    text = standard.rows_markdown(dict(result, models={key + " (mirror-averaged)": dict(
+        model, mirror_averaged=True, validation_error=61.234)}))
     assert f"## {key} (mirror-averaged)" in text and "Mirror-averaged (`evaluate --mirror-average`)" in text
     assert "predictor scored here: 61.23 mm" in text
-    assert "Mirror-averaged" not in standard.markdown(dict(result, models={key: model}))
+    assert "Mirror-averaged" not in standard.rows_markdown(dict(result, models={key: model}))
 
 
 def test_a_row_of_another_seed_names_its_seed_and_is_kept_with_it():
@@ -349,7 +372,7 @@ def test_a_row_trained_without_validation_windows_says_so_and_is_never_chosen_on
     assert key == f"{run} (validation: none) (last epoch)" and key in now["models"]
     assert standard.row_validation(now["models"][key]) is None
     text = standard.markdown(now)
-    sections = {s.splitlines()[0]: s for s in text.split("\n## ")[1:]}
+    sections = {s.splitlines()[0]: s for s in standard.rows_markdown(now).split("\n## ")[1:]}
     assert "no validation windows: every frame of the training files trained on" in sections[key]
     assert "best validation epoch" not in sections[key].split("\n\n")[1]
     assert f"Validation windows: {none_text}." in sections[key]
