@@ -25,8 +25,8 @@ The JSON holds numbers only (no recordings, windows or weights). Runs are kept i
 ``--keep docs/standard.json`` keeps an earlier report's rows of the recipes not run now (each
 naming the date, commit and CPU it was trained on);
 ``--render docs/standard.json`` writes the report again from its JSON alone (a test checks that
-docs/standard.md and docs/standard-rows.md are that rendering). Each row records its validation rule: a row of the file rule
-is named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
+docs/standard.md and docs/standard-rows.md are that rendering). Each row records its validation
+rule: a row of the file rule is named ``RECIPE (validation: file)``, trains into ``RECIPE-validation-file-seedN`` on data prepared
 into ``prepared-cmu-li-validation-file`` (the none rule likewise), and ``--keep`` replaces only the earlier rows of the
 same recipe, rule and seed: another seed's rows stand beside the earlier ones, after them, named
 ``RECIPE (seed N)`` when the earlier report holds the recipe at another seed first.
