@@ -8,8 +8,9 @@ Steps, each with the library's own commands (what a user would run):
    frames, every 2nd frame; validation = the end of each action's longest training file, or with
    ``--validation file`` one whole training file per action, or with ``--validation none`` nothing
    (every training frame trained on; only ``last.pt`` scored): ``prepare --validation``);
-2. ``train`` each recipe below for at most ``--minutes`` on this machine, seed ``--seed``; the
-   checkpoint is chosen on the validation windows, never on test windows;
+2. ``train`` each recipe below for at most ``--minutes`` on this machine, seed ``--seed`` (or for
+   ``--epochs``: the same schedule on any machine, rows named ``(N epochs)``); the checkpoint is
+   chosen on the validation windows, never on test windows;
 3. ``evaluate --protocol cmu-li`` of each run's validation-chosen checkpoint (``best.pt``) and of
    its last one (``last.pt``, the end of the cosine schedule; ``--checkpoints`` picks): every table
    (3D and angles; LTD's 8 windows per file and PGBIG's all windows), per action, beside
@@ -161,11 +162,29 @@ def machine() -> dict:
             "threads": torch.get_num_threads(), "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
 
 
-def recipe_config(name: str, data: Path, minutes: float, seed: int, threads: int) -> Config:
+def recipe_config(name: str, data: Path, minutes: float | None, seed: int, threads: int,
+                  epochs: int | None = None) -> Config:
+    """The recipe's config for this data, budget and seed: `minutes` of wall clock, or `epochs`
+    passes (the cosine schedule then spans them, whatever the machine's speed), or both, whichever
+    ends first."""
     recipe = json.loads(json.dumps(RECIPES[name]))  # a deep copy
     recipe["data"]["path"] = str(data)
     recipe["train"].update({"max_minutes": minutes, "seed": seed, "threads": threads, "device": "cpu"})
+    if epochs is not None:
+        recipe["train"]["epochs"] = epochs
     return Config.from_dict(recipe)
+
+
+def run_folder(work: Path, name: str, rule: str, seed: int, epochs: int | None = None) -> Path:
+    """Where a recipe trains: one folder per recipe, validation rule, budget kind and seed."""
+    return work / (name + ("" if rule == "tail" else f"-validation-{rule}")
+                   + ("" if epochs is None else f"-epochs{epochs}") + f"-seed{seed}")
+
+
+def budget_text(minutes: float | None, epochs: int | None) -> str:
+    if epochs is None:
+        return f"at most {minutes:g} min"
+    return f"{epochs} epochs" + ("" if minutes is None else f" or {minutes:g} min, whichever ends first")
 
 
 def _positions(recipe: str) -> bool:
@@ -200,15 +219,17 @@ def finished_run(run: Path, cfg: Config) -> bool:
     return (run / "best.pt").exists() and Config.from_dict(saved).to_dict() == cfg.to_dict()
 
 
-def train_recipe(name: str, cfg: Config, run: Path, reuse: bool) -> dict:
+def train_recipe(name: str, cfg: Config, run: Path, reuse: bool, epochs: int | None = None) -> dict:
     history_file = run / "metrics.jsonl"
     reused = reuse and finished_run(run, cfg)
     if reused:
         progress(f"{name}: reusing {run}")
     else:
-        progress(f"{name}: training for at most {cfg.train.max_minutes:g} min into {run}")
+        progress(f"{name}: training for {budget_text(cfg.train.max_minutes, epochs)} into {run}")
         train(cfg, run, progress=False)
     history = [json.loads(line) for line in history_file.read_text(encoding="utf-8").splitlines() if line.strip()]
+    if epochs is not None and len(history) < epochs:
+        progress(f"{name}: the time budget ended the run after {len(history)} of its {epochs} epochs")
     best = load_checkpoint(run / "last.pt")["train_state"]["best"]
     return {"run": str(run), "epochs": len(history), "best_epoch": best["epoch"], "best_validation": best["val_mae"],
             "steps": history[-1]["step"], "train_minutes": history[-1]["elapsed_s"] / 60.0,
@@ -412,13 +433,13 @@ def chosen_on_validation(result: dict) -> list[str]:
 
 def recipe_seeds(result: dict) -> dict[tuple, list[tuple[int, str, dict]]]:
     """The report's rows grouped by what a seed does not change: recipe (name and settings),
-    validation rule, checkpoint and averaging; {group: [(seed, row name, row)]}, the groups in the
+    validation rule, checkpoint, averaging and budget; {group: [(seed, row name, row)]}, the groups in the
     report's order, each group's rows by seed. Only rows compared with the published table."""
     groups: dict[tuple, list[tuple[int, str, dict]]] = {}
     for name, model in result["models"].items():
         if model.get("comparison"):
             key = (model["recipe_name"], json.dumps(model["recipe"], sort_keys=True), validation_rule(model),
-                   model["checkpoint"], bool(model.get("mirror_averaged")))
+                   model["checkpoint"], bool(model.get("mirror_averaged")), epochs_budget(model))
             groups.setdefault(key, []).append((row_seed(result, model), name, model))
     return {k: sorted(v, key=lambda r: r[0]) for k, v in groups.items()}
 
@@ -455,8 +476,8 @@ def over_seeds(result: dict) -> list[str]:
     method = next(m["comparison"]["method"] for m in result["models"].values() if m.get("comparison"))
 
     def label(key: tuple) -> str:
-        recipe, _, rule, checkpoint, averaged = key
-        return row_name(recipe, rule, checkpoint, averaged)
+        recipe, _, rule, checkpoint, averaged, epochs = key
+        return row_name(recipe, rule, checkpoint, averaged, epochs=epochs)
 
     lines = ["## Recipes over seeds", "",
              "Each row of the summary below is one seed of one recipe. For every recipe scored at more than one "
@@ -501,18 +522,28 @@ def validation_rule(model: dict) -> str:
     return model.get("validation_rule", "tail")
 
 
-def row_name(recipe: str, rule: str, checkpoint: str, mirror_averaged: bool = False, seed: str = "") -> str:
-    """`seed`: the " (seed N)" of a row whose recipe the report holds at another seed (seed_label)."""
-    return (recipe + seed + ("" if rule == "tail" else f" (validation: {rule})")
+def epochs_budget(model: dict) -> int | None:
+    """The epochs a row's run was budgeted (`--epochs`); None for a row budgeted in minutes."""
+    return model.get("epochs_budget")
+
+
+def row_name(recipe: str, rule: str, checkpoint: str, mirror_averaged: bool = False, seed: str = "",
+             epochs: int | None = None) -> str:
+    """`seed`: the " (seed N)" of a row whose recipe the report holds at another seed (seed_label);
+    `epochs`: the budget of a row trained for a number of epochs instead of minutes."""
+    return (recipe + seed + ("" if epochs is None else f" ({epochs} epochs)")
+            + ("" if rule == "tail" else f" (validation: {rule})")
             + ("" if checkpoint == "best" else " (last epoch)") + (" (mirror-averaged)" if mirror_averaged else ""))
 
 
-def seed_label(earlier: dict | None, recipe: str, rule: str, seed: int) -> str:
+def seed_label(earlier: dict | None, recipe: str, rule: str, seed: int, epochs: int | None = None) -> str:
     """How the rows of `recipe` trained now with `seed` are named beside an earlier report's: plainly
-    when the report holds the recipe (under `rule`) at this seed first, or not at all; else
-    " (seed N)", so that another seed's rows stand beside the first's instead of replacing them."""
+    when the report holds the recipe (under `rule` and budget `epochs`) at this seed first, or not at
+    all; else " (seed N)", so that another seed's rows stand beside the first's instead of replacing
+    them."""
     first = next((row_seed(earlier, m) for m in earlier["models"].values()
-                  if m["recipe_name"] == recipe and validation_rule(m) == rule), seed) if earlier else seed
+                  if m["recipe_name"] == recipe and validation_rule(m) == rule and epochs_budget(m) == epochs),
+                 seed) if earlier else seed
     return "" if first == seed else f" (seed {seed})"
 
 
@@ -523,23 +554,27 @@ def _kept(result: dict, model: dict) -> bool:
 
 def keep_rows(result: dict, earlier: dict, recipes: list[str], rule: str = "tail") -> None:
     """Add to `result` the rows of an earlier report that are not run now (another recipe, another
-    validation rule or another seed), each with the date, commit and machine it was trained and
+    validation rule, another budget or another seed), each with the date, commit and machine it was trained and
     scored on (a row already kept once keeps its own) and its validation windows. The earlier
     report's order stays: a row run again takes its old place, a new row goes after the last row of
     its recipe (first when the recipe is new)."""
-    ran = {(m["recipe_name"], row_seed(result, m)) for m in result["models"].values()}
+    ran = {(m["recipe_name"], row_seed(result, m), epochs_budget(m)) for m in result["models"].values()}
     kept: dict[str, dict] = {}
     for key, model in earlier["models"].items():
         seed = row_seed(earlier, model)
         if key in result["models"] or (model["recipe_name"] in recipes and validation_rule(model) == rule
-                                       and (model["recipe_name"], seed) in ran):
+                                       and (model["recipe_name"], seed, epochs_budget(model)) in ran):
             continue
         model = dict(model)
         model.setdefault("scored", {"date": earlier["date"], "git": earlier["git"], "machine": earlier["machine"]})
         model.setdefault("validation", earlier["validation"])
         model["seed"] = seed
         kept[key] = model
-        result["minutes"].setdefault(model["recipe_name"], earlier["minutes"][model["recipe_name"]])
+        if epochs_budget(model) is None:
+            result["minutes"].setdefault(model["recipe_name"], earlier["minutes"][model["recipe_name"]])
+        else:
+            label = epochs_label(model["recipe_name"], epochs_budget(model))
+            result.setdefault("epoch_budgets", {}).setdefault(label, earlier["epoch_budgets"][label])
     last_of = {m["recipe_name"]: i for i, m in enumerate(earlier["models"].values())}  # its last row's place
     new = {k: m for k, m in result["models"].items() if k not in earlier["models"]}
     order = [k for k, m in new.items() if m["recipe_name"] not in last_of]
@@ -549,6 +584,11 @@ def keep_rows(result: dict, earlier: dict, recipes: list[str], rule: str = "tail
         order += [k for k, m in new.items() if last_of.get(m["recipe_name"]) == i]
     rows = {**kept, **result["models"]}
     result["models"] = {k: rows[k] for k in order}
+
+
+def epochs_label(recipe: str, epochs: int) -> str:
+    """A recipe budgeted in epochs, as the report's header lists it (result["epoch_budgets"])."""
+    return f"{recipe} ({epochs} epochs)"
 
 
 ROWS_SUFFIX = "-rows"  # docs/standard.md's rows, section by section: docs/standard-rows.md
@@ -578,8 +618,13 @@ def markdown(result: dict, rows_file: str = f"standard{ROWS_SUFFIX}.md") -> str:
              f"python {result['machine']['python']}, torch {result['machine']['torch']}, "
              f"{result['machine']['cores']} cores, CPU only. "
              + (f"Seed {result['seed']}" if len(seeds(result)) == 1 else "Seeds: each row's `trained` column names its own")
-             + "; training budgets (minutes): "
-             f"{', '.join(f'{k} {v:g}' for k, v in result['minutes'].items())}. Numbers only; the JSON beside this file holds them all, and "
+             + (("; training budgets (minutes): " + ", ".join(f"{k} {v:g}" for k, v in result["minutes"].items()))
+                if result["minutes"] else "")
+             + (("; in epochs (rows named `(N epochs)`): "
+                 + ", ".join(k + ("" if v["minutes"] is None else f" or {v['minutes']:g} min, whichever ended first")
+                             for k, v in result["epoch_budgets"].items()))
+                if result.get("epoch_budgets") else "")
+             + ". Numbers only; the JSON beside this file holds them all, and "
              f"[{rows_file}]({rows_file}) every row's section (per action, against PGBIG, every table of the "
              "protocol)."
              + (" Rows kept from an earlier report (`--keep`) name the date, commit and CPU they were trained and "
@@ -709,6 +754,24 @@ def rows_markdown(result: dict, front_file: str = "standard.md") -> str:
     return "\n".join(lines)
 
 
+def budgets(option: str, text: str | None, recipes: list[str], kind: type) -> dict:
+    """`--minutes` or `--epochs`: one number for every recipe, or NAME=NUMBER,... ({} when not given);
+    ValueError with the one-line message otherwise."""
+    if text is None:
+        return {}
+    try:
+        given = ({r: kind(text) for r in recipes} if "=" not in text else
+                 {k.strip(): kind(v) for k, v in (item.split("=") for item in text.split(","))})
+    except ValueError:
+        raise ValueError(f"{option}: expected a number or NAME=NUMBER,..., got {text!r}") from None
+    if set(recipes) - set(given):
+        raise ValueError(f"{option}: no budget for {', '.join(sorted(set(recipes) - set(given)))}")
+    bad = {k: v for k, v in given.items() if not v > 0}
+    if bad:
+        raise ValueError(f"{option}: budgets must be positive, got {', '.join(f'{k}={v:g}' for k, v in bad.items())}")
+    return given
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     data_root = os.environ.get("MOTIONPRED_DATA")
@@ -716,8 +779,11 @@ def main() -> int:
                         help="the cmu-expmap folder (default $MOTIONPRED_DATA/cmu-expmap)")
     parser.add_argument("--work", type=Path, default=Path("runs/standard"), help="prepared data and runs")
     parser.add_argument("--recipes", default=",".join(DEFAULT_RECIPES), help=f"of {', '.join(RECIPES)}")
-    parser.add_argument("--minutes", default="60", help="training budget per model: minutes, or NAME=MINUTES,... "
-                        "per recipe (e.g. mlp-xyz=60,mlp-aa=30)")
+    parser.add_argument("--minutes", help="training budget per model: minutes, or NAME=MINUTES,... per recipe "
+                        "(e.g. mlp-xyz=60,mlp-aa=30); default 60, or none with --epochs")
+    parser.add_argument("--epochs", help="train each model for this many epochs (or NAME=EPOCHS,...) instead: the "
+                        "cosine schedule then spans the same steps on any machine; with --minutes too, whichever "
+                        "ends first. Rows are named (N epochs) and stand beside the recipe's rows budgeted in minutes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--reuse", action="store_true", help="score finished runs of the same recipe in --work")
@@ -753,13 +819,10 @@ def main() -> int:
         return 2
     recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
     try:
-        minutes = ({r: float(args.minutes) for r in recipes} if "=" not in args.minutes else
-                   {k.strip(): float(v) for k, v in (item.split("=") for item in args.minutes.split(","))})
-    except ValueError:
-        print(f"standard: --minutes: expected a number or NAME=MINUTES,..., got {args.minutes!r}", file=sys.stderr)
-        return 2
-    if set(recipes) - set(minutes):
-        print(f"standard: --minutes: no budget for {', '.join(sorted(set(recipes) - set(minutes)))}", file=sys.stderr)
+        minutes = budgets("--minutes", args.minutes or ("60" if args.epochs is None else None), recipes, float)
+        epochs = budgets("--epochs", args.epochs, recipes, int)
+    except ValueError as err:
+        print(f"standard: {err}", file=sys.stderr)
         return 2
     checkpoints = [c.strip() for c in args.checkpoints.split(",") if c.strip()]
     if not checkpoints or set(checkpoints) - {"best", "last"}:
@@ -804,15 +867,22 @@ def main() -> int:
     result = {"protocol": PROTOCOL, "date": f"{datetime.date.today()}", "git": git_commit(), "machine": machine(),
               "seed": args.seed, "minutes": minutes, "src_len": data.src_len, "tgt_len": data.tgt_len,
               "missing": data.protocol["missing"], "validation": data.protocol["validation"], "models": {}}
+    if epochs:
+        result["epoch_budgets"] = {epochs_label(name, epochs[name]): {"recipe": name, "epochs": epochs[name],
+                                                                      "minutes": minutes.get(name)}
+                                   for name in recipes}
+        result["minutes"] = {}
     for name in recipes:
-        cfg = recipe_config(name, prepared, minutes[name], args.seed, args.threads)
-        run = args.work / (f"{name}-seed{args.seed}" if rule == "tail" else f"{name}-validation-{rule}-seed{args.seed}")
-        trained = train_recipe(name, cfg, run, args.reuse)
+        budget = epochs.get(name)
+        cfg = recipe_config(name, prepared, minutes.get(name), args.seed, args.threads, budget)
+        run = run_folder(args.work, name, rule, args.seed, budget)
+        trained = train_recipe(name, cfg, run, args.reuse, budget)
         for checkpoint in checkpoints:
             for averaged in averagings(name, args.mirror_average):
                 predictor = Predictor.from_checkpoint(run / f"{checkpoint}.pt", mirror_average=averaged)
                 trained["parameters"] = sum(p.numel() for p in predictor.model.parameters())
-                key = row_name(name, rule, checkpoint, averaged, seed_label(earlier, name, rule, args.seed))
+                key = row_name(name, rule, checkpoint, averaged, seed_label(earlier, name, rule, args.seed, budget),
+                               budget)
                 progress(f"{key}: evaluate --protocol {PROTOCOL}")
                 start = time.perf_counter()
                 report = evaluate_protocol(predictor, data)
@@ -820,7 +890,7 @@ def main() -> int:
                 result["models"][key] = {"recipe_name": name, "recipe": RECIPES[name], "checkpoint": checkpoint,
                                          "validation_rule": rule, "validation": data.protocol["validation"],
                                          "mirror_averaged": averaged, "validation_error": validation_error(predictor, data),
-                                         "seed": args.seed,
+                                         "seed": args.seed, **({} if budget is None else {"epochs_budget": budget}),
                                          "scored": {"date": result["date"], "git": result["git"],
                                                     "machine": result["machine"]},
                                          "train": trained, "report": report, "comparison": compare(report)}

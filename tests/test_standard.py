@@ -296,9 +296,9 @@ def test_recipes_over_seeds_are_the_mean_and_spread_of_their_seeds_rows():
     several = {k: v for k, v in groups.items() if len(v) > 1}
     assert several and any(len(v) == 1 for v in groups.values())
     for key, rows in several.items():
-        recipe, _, rule, checkpoint, averaged = key
-        assert {(m["recipe_name"], standard.validation_rule(m), m["checkpoint"], bool(m.get("mirror_averaged")))
-                for _, _, m in rows} == {(recipe, rule, checkpoint, averaged)}
+        recipe, _, rule, checkpoint, averaged, epochs = key
+        assert {(m["recipe_name"], standard.validation_rule(m), m["checkpoint"], bool(m.get("mirror_averaged")),
+                 standard.epochs_budget(m)) for _, _, m in rows} == {(recipe, rule, checkpoint, averaged, epochs)}
         assert len({s for s, _, _ in rows}) == len(rows)  # one row per seed
     key, rows = next(iter(several.items()))
     stats = standard.seed_statistics(rows)
@@ -380,3 +380,80 @@ def test_a_row_trained_without_validation_windows_says_so_and_is_never_chosen_on
     assert standard.chosen_on_validation(now) == standard.chosen_on_validation(earlier)
     assert key not in "\n".join(standard.chosen_on_validation(now))
     assert standard._selected_on([{"epoch": 1, "val_mpjpe": {"scored_mean": 1.0}}]) == "scored_mean"
+
+
+def test_a_budget_in_epochs_sets_the_schedule_and_trains_into_its_own_folder(tmp_path):
+    """`--epochs`: the recipe's schedule spans that many epochs, with no time limit unless --minutes
+    is given too, in a folder of its own beside the minutes-budgeted run of the same seed."""
+    recipe = "gcn-xyz-skip-stages-mirror-speed14-drop0"
+    by_epochs = standard.recipe_config(recipe, tmp_path, None, 2, 2, 22)
+    assert (by_epochs.train.epochs, by_epochs.train.max_minutes, by_epochs.train.seed) == (22, None, 2)
+    by_minutes = standard.recipe_config(recipe, tmp_path, 60.0, 2, 2)
+    assert by_minutes.train.epochs == standard.RECIPES[recipe]["train"]["epochs"]
+    assert by_minutes.train.max_minutes == 60.0
+    folders = {standard.run_folder(tmp_path, recipe, rule, 2, epochs)
+               for rule in ("tail", "none") for epochs in (None, 22, 23)}
+    assert len(folders) == 6
+    assert standard.run_folder(tmp_path, recipe, "none", 2, 22).name == f"{recipe}-validation-none-epochs22-seed2"
+    assert standard.run_folder(tmp_path, recipe, "tail", 2).name == f"{recipe}-seed2"  # as before
+    assert standard.budget_text(None, 22) == "22 epochs"
+    assert standard.budget_text(90.0, 22) == "22 epochs or 90 min, whichever ends first"
+
+
+def test_rows_budgeted_in_epochs_stand_beside_the_recipes_rows_budgeted_in_minutes():
+    """A recipe trained for a number of epochs (`--epochs`) at a seed its minutes-budgeted rows
+    already have: its rows are named `(N epochs)`, keep every earlier row, form their own group over
+    seeds, and the header names their budget; run again, they replace only themselves."""
+    earlier = json.loads((ROOT / "docs" / "standard.json").read_text(encoding="utf-8"))
+    template = next(m for m in earlier["models"].values() if standard.validation_rule(m) == "none")
+    recipe, seed = template["recipe_name"], standard.row_seed(earlier, template)
+    assert standard.seed_label(earlier, recipe, "none", seed) == ""  # the seed's minutes rows exist
+    label = standard.seed_label(earlier, recipe, "none", seed, 22)
+    assert label == ""  # but no row of this budget
+    name = standard.row_name(recipe, "none", "last", True, label, 22)
+    assert name == f"{recipe} (22 epochs) (validation: none) (last epoch) (mirror-averaged)"
+    budgets = {standard.epochs_label(recipe, 22): {"recipe": recipe, "epochs": 22, "minutes": None}}
+
+    def rows(git: str, seeds_: tuple[int, ...]) -> dict:
+        return {standard.row_name(recipe, "none", "last", True, "" if s == seed else f" (seed {s})", 22):
+                dict(template, seed=s, epochs_budget=22, mirror_averaged=True, scored={"date": "2027-01-01", "git": git,
+                                                                 "machine": earlier["machine"]})
+                for s in seeds_}
+
+    now = dict(earlier, git="f" * 40, minutes={}, epoch_budgets=budgets, models=rows("f" * 40, (seed,)))
+    standard.keep_rows(now, earlier, [recipe], "none")
+    assert set(now["models"]) == set(earlier["models"]) | {name}
+    names = list(earlier["models"])
+    at = max(i for i, m in enumerate(earlier["models"].values()) if m["recipe_name"] == recipe) + 1
+    assert list(now["models"]) == [*names[:at], name, *names[at:]]
+    assert now["minutes"] == earlier["minutes"]
+    text = standard.markdown(now)
+    assert f"; in epochs (rows named `(N epochs)`): {recipe} (22 epochs). Numbers only" in text
+    assert "training budgets (minutes): " in text and f"[{name}](standard-rows.md#" in text
+    # a second seed: the epochs rows are a recipe over seeds of their own, apart from the minutes rows
+    other = seed + 100
+    two = dict(now, models={**now["models"], **rows("f" * 40, (other,))})
+    groups = standard.recipe_seeds(two)
+    ours = [k for k in groups if k[5] == 22]
+    assert len(ours) == 1 and [s for s, _, _ in groups[ours[0]]] == sorted([seed, other])
+    assert all(standard.epochs_budget(m) is None for k, v in groups.items() if k[5] is None for _, _, m in v)
+    assert f"| {name} | {', '.join(map(str, sorted([seed, other])))} |" in "\n".join(standard.over_seeds(two))
+    # run again: the epochs row is replaced in place, the minutes rows kept; its budget is kept on
+    later = dict(now, git="e" * 40, minutes={}, epoch_budgets=dict(budgets), models=rows("e" * 40, (seed,)))
+    standard.keep_rows(later, now, [recipe], "none")
+    assert list(later["models"]) == list(now["models"])
+    assert later["models"][name]["scored"]["git"] == "e" * 40
+    assert all(later["models"][k]["scored"] == now["models"][k]["scored"] for k in now["models"] if k != name)
+    kept = dict(earlier, git="d" * 40, minutes={}, models={})
+    standard.keep_rows(kept, now, [])
+    assert kept["epoch_budgets"] == budgets and kept["minutes"] == earlier["minutes"]
+
+
+def test_a_bad_budget_is_one_line_and_exit_2(tmp_path):
+    for option in (["--epochs", "0"], ["--epochs", "two"], ["--epochs", "mlp-xyz=3"], ["--minutes", "-5"]):
+        done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standard.py"), "--data", str(tmp_path),
+                               "--work", str(tmp_path / "work"), "--recipes", "gcn-xyz", *option],
+                              capture_output=True, text=True)
+        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, (option, done.stderr)
+        assert done.stderr.startswith(f"standard: {option[0]}: "), done.stderr
+    assert not (tmp_path / "work").exists()
