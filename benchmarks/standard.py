@@ -181,10 +181,14 @@ def run_folder(work: Path, name: str, rule: str, seed: int, epochs: int | None =
                    + ("" if epochs is None else f"-epochs{epochs}") + f"-seed{seed}")
 
 
+def epochs_text(n: int) -> str:
+    return f"{n} epoch{'' if n == 1 else 's'}"
+
+
 def budget_text(minutes: float | None, epochs: int | None) -> str:
     if epochs is None:
         return f"at most {minutes:g} min"
-    return f"{epochs} epochs" + ("" if minutes is None else f" or {minutes:g} min, whichever ends first")
+    return epochs_text(epochs) + ("" if minutes is None else f" or {minutes:g} min, whichever ends first")
 
 
 def _positions(recipe: str) -> bool:
@@ -288,7 +292,7 @@ def trained_on(result: dict, model: dict) -> str:
            + (f", OMP_WAIT_POLICY={where['omp_wait_policy']}" if where.get("omp_wait_policy") else ""))
     date = model.get("scored", {}).get("date", result["date"])
     seed = "" if len(seeds(result)) == 1 else f"seed {row_seed(result, model)}, "
-    return f"{date}, {seed}{t['epochs']} epochs, {t.get('precision') or 'precision not recorded'}, {cpu}"
+    return f"{date}, {seed}{epochs_text(t['epochs'])}, {t.get('precision') or 'precision not recorded'}, {cpu}"
 
 
 def row_seed(result: dict, model: dict) -> int:
@@ -531,7 +535,7 @@ def row_name(recipe: str, rule: str, checkpoint: str, mirror_averaged: bool = Fa
              epochs: int | None = None) -> str:
     """`seed`: the " (seed N)" of a row whose recipe the report holds at another seed (seed_label);
     `epochs`: the budget of a row trained for a number of epochs instead of minutes."""
-    return (recipe + seed + ("" if epochs is None else f" ({epochs} epochs)")
+    return (recipe + seed + ("" if epochs is None else f" ({epochs_text(epochs)})")
             + ("" if rule == "tail" else f" (validation: {rule})")
             + ("" if checkpoint == "best" else " (last epoch)") + (" (mirror-averaged)" if mirror_averaged else ""))
 
@@ -588,7 +592,7 @@ def keep_rows(result: dict, earlier: dict, recipes: list[str], rule: str = "tail
 
 def epochs_label(recipe: str, epochs: int) -> str:
     """A recipe budgeted in epochs, as the report's header lists it (result["epoch_budgets"])."""
-    return f"{recipe} ({epochs} epochs)"
+    return f"{recipe} ({epochs_text(epochs)})"
 
 
 ROWS_SUFFIX = "-rows"  # docs/standard.md's rows, section by section: docs/standard-rows.md
