@@ -869,13 +869,13 @@ def main() -> int:
               f"{data.protocol.get('validation_rule', 'tail')}, not {rule}", file=sys.stderr)
         return 2
     result = {"protocol": PROTOCOL, "date": f"{datetime.date.today()}", "git": git_commit(), "machine": machine(),
-              "seed": args.seed, "minutes": minutes, "src_len": data.src_len, "tgt_len": data.tgt_len,
+              # an epochs budget's minutes (its cap, if any) belong to it: "minutes" lists minutes-budgeted recipes
+              "seed": args.seed, "minutes": {} if epochs else minutes, "src_len": data.src_len, "tgt_len": data.tgt_len,
               "missing": data.protocol["missing"], "validation": data.protocol["validation"], "models": {}}
     if epochs:
         result["epoch_budgets"] = {epochs_label(name, epochs[name]): {"recipe": name, "epochs": epochs[name],
                                                                       "minutes": minutes.get(name)}
                                    for name in recipes}
-        result["minutes"] = {}
     for name in recipes:
         budget = epochs.get(name)
         cfg = recipe_config(name, prepared, minutes.get(name), args.seed, args.threads, budget)
